@@ -1,0 +1,218 @@
+"""Method M, the seed paper's method: Chebyshev coefficients in w per texel (MODEL.md §4).
+
+For every texel (u, v) the spectrally integrated XYZ(w) is sampled at first-kind
+Chebyshev nodes of the sampling interval [−2, 0] and turned into coefficients by a
+DCT. The node count is chosen from the phase bandwidth and then verified: the
+interpolant must match two extra samples (not at nodes) to ``tol`` of the peak,
+otherwise the node count grows. Truncating the series at L terms gives the
+L-table set, so one bake serves every L ≤ ``max_L``.
+
+Domains: ``paper`` keeps [−2, 0] for every texel. ``reachable`` re-expands each
+texel's series on [−sqrt(4 − u² − v²), 0], the w that directions can reach, which
+is shorter near the rim and so converges with fewer terms.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Callable
+
+import numpy as np
+import scipy.fft
+from scipy.special import gammaln
+
+from .coherence import default_sigma_s_um
+from .gridspectrum import DEFAULT_MEMORY_BUDGET_BYTES, FlopCount, grid_spectrum_sq
+from .spectra import spectral_weights
+from .tables import Tables, provenance
+from .texgrid import TexelGrid
+
+SAMPLE_W_RANGE = (-2.0, 0.0)
+DOMAINS = ("paper", "reachable")
+DEFAULT_MAX_L = 8
+DEFAULT_TOL = 1e-6
+MAX_NODES = 512
+#: Chebyshev variables of the two verification samples (irrational-looking, never nodes).
+CHECK_X = np.array([0.6180339887, -0.4142135624])
+#: Narrowest per-texel w interval; the rim of the reachable domain is a point.
+MIN_DOMAIN_WIDTH = 1e-3
+
+
+class ConvergenceWarning(UserWarning):
+    """The Chebyshev samples did not converge to the requested tolerance."""
+
+
+def chebyshev_nodes(count: int) -> np.ndarray:
+    """First-kind nodes x_k = cos(π (k + ½)/K), k = 0…K−1 (descending)."""
+    return np.cos(np.pi * (np.arange(count) + 0.5) / count)
+
+
+def coefficients_from_nodes(values: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Chebyshev coefficients c_m of the interpolant through values at first-kind nodes (a DCT-II)."""
+    count = values.shape[axis]
+    coeffs = scipy.fft.dct(values, type=2, axis=axis) / count
+    first = [slice(None)] * values.ndim
+    first[axis] = 0
+    coeffs[tuple(first)] *= 0.5
+    return coeffs
+
+
+def evaluate_series(coeffs: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Σ_m c_m T_m(x) by Clenshaw's recurrence; ``coeffs`` has the degree on axis 0."""
+    b1 = np.zeros(np.broadcast_shapes(coeffs.shape[1:], np.shape(x)))
+    b2 = np.zeros_like(b1)
+    for c in coeffs[:0:-1]:
+        b1, b2 = 2.0 * x * b1 - b2 + c, b1
+    return x * b1 - b2 + coeffs[0]
+
+
+def to_chebyshev_variable(w: np.ndarray, w_lo, w_hi) -> np.ndarray:
+    """x = 2 (w − w_lo)/(w_hi − w_lo) − 1, clamped to [−1, 1]."""
+    return np.clip(2.0 * (w - w_lo) / (w_hi - w_lo) - 1.0, -1.0, 1.0)
+
+
+def phase_bandwidth(height_range_um: float, wavelength_min_um: float, w_range=SAMPLE_W_RANGE) -> float:
+    """a such that XYZ(w(x)) is a sum of e^{i a' x} with |a'| ≤ a (x the Chebyshev variable).
+
+    |S|² mixes phases 2π κ (h_p − h_q), so a = 2π Δh (Δw/2)/λ_min.
+    """
+    return 2.0 * math.pi * height_range_um * 0.5 * (w_range[1] - w_range[0]) / wavelength_min_um
+
+
+def node_count(bandwidth: float, max_L: int, tol: float) -> int:
+    """Nodes K so that aliasing into the kept coefficients is below ``tol``.
+
+    The coefficients of e^{iax} are 2 i^n J_n(a), |J_n(a)| ≤ (a/2)^n/n!; with K
+    first-kind nodes c_m picks up c_{2K−m}, so K = ⌈(n* + max_L)/2⌉ where n* is the
+    first order whose bound is below tol.
+    """
+    n = 0
+    while n < 4 * MAX_NODES and (n * math.log(max(bandwidth, 1e-300) / 2.0) - gammaln(n + 1)) > math.log(tol):
+        n += 1
+    return int(min(MAX_NODES, max(max_L + 1, math.ceil((n + max_L) / 2) + 1)))
+
+
+def sample_xyz(
+    heights_um: np.ndarray,
+    pixel_size_um: float,
+    grid: TexelGrid,
+    w_samples: np.ndarray,
+    illuminant: str,
+    sigma_s_um: float,
+    memory_budget_bytes: int,
+    counts: FlopCount,
+    progress: Callable[[float, str], None] | None,
+    cancelled: Callable[[], bool] | None,
+) -> np.ndarray:
+    """∫ |S|² I Γ dλ / ∫ I ȳ dλ on the texel grid at each w: shape (3, len(w), G, G), float64."""
+    weights = spectral_weights(illuminant)
+    g = grid.samples()
+    acc = np.zeros((3, len(w_samples), grid.size, grid.size))
+    for l, lam in enumerate(weights.wavelengths_um):
+        for ks, s2 in grid_spectrum_sq(
+            heights_um, pixel_size_um, g, g, lam, w_samples / lam, sigma_s_um, memory_budget_bytes, counts, cancelled
+        ):
+            for c in range(3):
+                acc[c, ks] += weights.weights[l, c] * s2
+        if progress is not None:
+            progress((l + 1) / weights.count, f"wavelength {lam * 1e3:.0f} nm")
+    return acc
+
+
+def bake_chebyshev(
+    field,
+    max_L: int = DEFAULT_MAX_L,
+    grid: TexelGrid = TexelGrid(),
+    illuminant: str = "E",
+    domain: str = "paper",
+    sigma_s_um: float | None = None,
+    tol: float = DEFAULT_TOL,
+    memory_budget_bytes: int = DEFAULT_MEMORY_BUDGET_BYTES,
+    progress: Callable[[float, str], None] | None = None,
+    cancelled: Callable[[], bool] | None = None,
+    counts: FlopCount | None = None,
+) -> Tables:
+    """Bake Method M tables (``max_L`` of them) for a :class:`HeightField`.
+
+    ``progress(fraction, message)`` is called as wavelengths finish; ``cancelled()``
+    is polled between FFT stacks and raises :class:`BakeCancelled` when true.
+    """
+    if domain not in DOMAINS:
+        raise ValueError(f"unknown domain {domain!r}; choose one of {', '.join(DOMAINS)}")
+    if max_L < 1:
+        raise ValueError(f"max_L must be at least 1, got {max_L}")
+    sigma = default_sigma_s_um(field.size_um) if sigma_s_um is None else sigma_s_um
+    heights = field.centred()
+    weights = spectral_weights(illuminant)
+    bandwidth = phase_bandwidth(float(heights.max() - heights.min()), float(weights.wavelengths_um.min()))
+    counts = FlopCount() if counts is None else counts
+    nodes = node_count(bandwidth, max_L, tol)
+    attempts = []
+    while True:
+        x = np.concatenate([chebyshev_nodes(nodes), CHECK_X])
+        w = SAMPLE_W_RANGE[0] + (x + 1.0) * 0.5 * (SAMPLE_W_RANGE[1] - SAMPLE_W_RANGE[0])
+        report = None if progress is None else (lambda f, m, n=nodes: progress(f, f"{m}, {n} Chebyshev nodes"))
+        samples = sample_xyz(
+            heights, field.pixel_size_um, grid, w, illuminant, sigma, memory_budget_bytes, counts, report, cancelled
+        )
+        coeffs = coefficients_from_nodes(samples[:, :nodes], axis=1)  # (3, K, G, G)
+        peak = max(float(samples[1].max()), 1e-300)
+        check = evaluate_series(np.moveaxis(coeffs, 1, 0), CHECK_X[:, None, None, None])
+        error = float(np.abs(check - np.moveaxis(samples[:, nodes:], 1, 0)).max()) / peak
+        attempts.append((nodes, error))
+        if error <= tol or nodes >= MAX_NODES:
+            break
+        nodes = min(MAX_NODES, int(math.ceil(1.5 * nodes)) + 1)
+    if error > tol:
+        warnings.warn(
+            f"Chebyshev samples of {field.source} did not converge: error {error:.2e} of the peak "
+            f"with {nodes} nodes (tolerance {tol:.0e})",
+            ConvergenceWarning,
+            stacklevel=2,
+        )
+    w_range = None
+    if domain == "reachable":
+        coeffs, w_range = _reexpand_reachable(coeffs, grid, max_L)
+    kept = coeffs[:, :max_L]
+    truncation = _truncation_error(coeffs, peak, max_L)
+    meta = provenance(field, sigma, illuminant, weights)
+    meta.update(
+        node_count=nodes,
+        node_attempts=attempts,
+        sample_error=error,
+        phase_bandwidth_rad=bandwidth,
+        truncation_error_by_L=truncation,
+        peak_Y=peak,
+    )
+    return Tables.from_coefficients(
+        "chebyshev", np.moveaxis(kept, 0, -1), grid, domain, w_range, meta
+    )
+
+
+def _truncation_error(coeffs: np.ndarray, peak: float, max_L: int) -> list[float]:
+    """Bound on max_texels |Σ_{m≥L} c_m T_m| / peak for L = 1…max_L (|T_m| ≤ 1)."""
+    tail = np.abs(coeffs[1])  # luminance Y, (K, G, G)
+    suffix = np.cumsum(tail[::-1], axis=0)[::-1]  # suffix[L] = Σ_{m≥L} |c_m|
+    return [float(suffix[L].max()) / peak if L < len(suffix) else 0.0 for L in range(1, max_L + 1)]
+
+
+def reachable_w_range(grid: TexelGrid) -> np.ndarray:
+    """Per-texel [w_lo, w_hi] = [−sqrt(4 − u² − v²), 0], shape (G, G, 2), rows along v."""
+    g = grid.samples()
+    r2 = g[None, :] ** 2 + g[:, None] ** 2
+    w_lo = -np.sqrt(np.clip(4.0 - r2, MIN_DOMAIN_WIDTH**2, None))
+    return np.stack([w_lo, np.zeros_like(w_lo)], axis=-1)
+
+
+def _reexpand_reachable(coeffs: np.ndarray, grid: TexelGrid, max_L: int) -> tuple[np.ndarray, np.ndarray]:
+    """Coefficients on each texel's reachable interval from the global [−2, 0] series."""
+    w_range = reachable_w_range(grid)
+    count = coeffs.shape[1]
+    x_local = chebyshev_nodes(count)
+    w_lo, w_hi = w_range[..., 0], w_range[..., 1]
+    values = np.empty_like(coeffs)
+    series = np.moveaxis(coeffs, 1, 0)  # (K, 3, G, G)
+    for k, xk in enumerate(x_local):
+        w = w_lo + (xk + 1.0) * 0.5 * (w_hi - w_lo)
+        values[:, k] = evaluate_series(series, (w + 1.0)[None])  # x on [−2, 0] is w + 1
+    return coefficients_from_nodes(values, axis=1), w_range
