@@ -1,0 +1,29 @@
+# chebdiff: every command a user or CI needs. Each target sets up .venv first.
+PY := .venv/bin/python
+
+.PHONY: setup demo test test-fast extension bench clean
+
+setup:
+	@bash scripts/setup.sh
+
+# Main job: build + install the extension into a throw-away Blender user folder,
+# bake the built-in height field and render the demo to out/.
+demo: setup
+	$(PY) scripts/demo.py --out out
+
+# Every test: precompute, GLSL on llvmpipe, Blender (bpy 5.0.1 and the 4.2 LTS floor).
+test: setup
+	$(PY) -m pytest -q tests
+	@bash scripts/test_blender_lts.sh
+
+test-fast: setup
+	$(PY) -m pytest -q tests -m "not slow"
+
+extension: setup
+	$(PY) scripts/build_extension.py --out dist
+
+bench: setup
+	$(PY) benchmarks/run_all.py
+
+clean:
+	rm -rf out dist build .pytest_cache
