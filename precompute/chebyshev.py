@@ -9,7 +9,9 @@ L-table set, so one bake serves every L ≤ ``max_L``.
 
 Domains: ``paper`` keeps [−2, 0] for every texel. ``reachable`` re-expands each
 texel's series on [−sqrt(4 − u² − v²), 0], the w that directions can reach, which
-is shorter near the rim and so converges with fewer terms.
+is shorter near the rim and so converges with fewer terms. ``scene`` takes any
+per-texel interval from the caller (``w_range``), e.g. the w a scene's cameras and
+lights can produce.
 """
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ from .tables import Tables, provenance
 from .texgrid import TexelGrid
 
 SAMPLE_W_RANGE = (-2.0, 0.0)
-DOMAINS = ("paper", "reachable")
+DOMAINS = ("paper", "reachable", "scene")
 DEFAULT_MAX_L = 8
 DEFAULT_TOL = 1e-6
 MAX_NODES = 512
@@ -131,8 +133,11 @@ def bake_chebyshev(
     progress: Callable[[float, str], None] | None = None,
     cancelled: Callable[[], bool] | None = None,
     counts: FlopCount | None = None,
+    w_range: np.ndarray | None = None,
 ) -> Tables:
     """Bake Method M tables (``max_L`` of them) for a :class:`HeightField`.
+
+    ``w_range`` (G, G, 2) gives each texel's [w_lo, w_hi] for ``domain="scene"``.
 
     ``progress(fraction, message)`` is called as wavelengths finish; ``cancelled()``
     is polled between FFT stacks and raises :class:`BakeCancelled` when true.
@@ -141,6 +146,14 @@ def bake_chebyshev(
         raise ValueError(f"unknown domain {domain!r}; choose one of {', '.join(DOMAINS)}")
     if max_L < 1:
         raise ValueError(f"max_L must be at least 1, got {max_L}")
+    if domain == "reachable":
+        w_range = reachable_w_range(grid)
+    elif domain == "scene":
+        if w_range is None or np.shape(w_range) != (grid.size, grid.size, 2):
+            raise ValueError(f"domain 'scene' needs a w_range of shape {(grid.size, grid.size, 2)}")
+        w_range = _valid_w_range(np.asarray(w_range, dtype=np.float64))
+    else:
+        w_range = None
     sigma = default_sigma_s_um(field.size_um) if sigma_s_um is None else sigma_s_um
     heights = field.centred()
     weights = spectral_weights(illuminant)
@@ -170,9 +183,8 @@ def bake_chebyshev(
             ConvergenceWarning,
             stacklevel=2,
         )
-    w_range = None
-    if domain == "reachable":
-        coeffs, w_range = _reexpand_reachable(coeffs, grid, max_L)
+    if w_range is not None:
+        coeffs = _reexpand(coeffs, w_range)
     kept = coeffs[:, :max_L]
     truncation = _truncation_error(coeffs, peak, max_L)
     meta = provenance(field, sigma, illuminant, weights)
@@ -204,15 +216,28 @@ def reachable_w_range(grid: TexelGrid) -> np.ndarray:
     return np.stack([w_lo, np.zeros_like(w_lo)], axis=-1)
 
 
-def _reexpand_reachable(coeffs: np.ndarray, grid: TexelGrid, max_L: int) -> tuple[np.ndarray, np.ndarray]:
-    """Coefficients on each texel's reachable interval from the global [−2, 0] series."""
-    w_range = reachable_w_range(grid)
+def _valid_w_range(w_range: np.ndarray) -> np.ndarray:
+    """Clip intervals into [−2, 0] and widen those narrower than MIN_DOMAIN_WIDTH."""
+    lo = np.clip(w_range[..., 0], SAMPLE_W_RANGE[0], SAMPLE_W_RANGE[1])
+    hi = np.clip(w_range[..., 1], SAMPLE_W_RANGE[0], SAMPLE_W_RANGE[1])
+    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+    short = hi - lo < MIN_DOMAIN_WIDTH
+    lo = np.where(short, np.maximum(SAMPLE_W_RANGE[0], hi - MIN_DOMAIN_WIDTH), lo)
+    hi = np.where(short, lo + MIN_DOMAIN_WIDTH, hi)
+    return np.stack([lo, hi], axis=-1)
+
+
+def _reexpand(coeffs: np.ndarray, w_range: np.ndarray) -> np.ndarray:
+    """Coefficients on each texel's own [w_lo, w_hi] from the global [−2, 0] series.
+
+    The global interpolant is converged, so evaluating it at the sub-interval's
+    nodes and transforming again is exact to the sampling tolerance.
+    """
     count = coeffs.shape[1]
-    x_local = chebyshev_nodes(count)
     w_lo, w_hi = w_range[..., 0], w_range[..., 1]
     values = np.empty_like(coeffs)
     series = np.moveaxis(coeffs, 1, 0)  # (K, 3, G, G)
-    for k, xk in enumerate(x_local):
+    for k, xk in enumerate(chebyshev_nodes(count)):
         w = w_lo + (xk + 1.0) * 0.5 * (w_hi - w_lo)
         values[:, k] = evaluate_series(series, (w + 1.0)[None])  # x on [−2, 0] is w + 1
-    return coefficients_from_nodes(values, axis=1), w_range
+    return coefficients_from_nodes(values, axis=1)

@@ -47,6 +47,7 @@ def save_tables(tables: Tables, path: str | Path) -> Path:
         "L": tables.count,
         "grid_half_count": tables.grid.half_count,
         "grid_exponent": tables.grid.exponent,
+        "grid_extent": tables.grid.extent,
         "domain": tables.domain,
         "scales": [float(s) for s in tables.scales],
         "meta": tables.meta,
@@ -90,7 +91,11 @@ def load_tables(path: str | Path) -> Tables:
     try:
         method = description["method"]
         count = int(description["L"])
-        grid = TexelGrid(int(description["grid_half_count"]), float(description["grid_exponent"]))
+        grid = TexelGrid(
+            int(description["grid_half_count"]),
+            float(description["grid_exponent"]),
+            float(description.get("grid_extent", 2.0)),
+        )
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}")
         images = np.empty((count, grid.size, grid.size, 3), dtype=np.float32)

@@ -1,10 +1,11 @@
 """The non-linear (u, v) texel grid of MODEL.md §4 and the shader's lookup.
 
-``2N+1`` samples per axis at ``u_i = 2 (i/N)^p``, ``i = −N…N`` (paper: p = 5,
-N = 250). A lookup maps u to the normalised texture coordinate
-``s = (N + N sign(u) (|u|/2)^(1/p) + 0.5) / (2N + 1)`` so that texel centres sit
-exactly on the samples, then filters bilinearly with clamp-to-edge, exactly as a
-GPU sampler does.
+``2N+1`` samples per axis at ``u_i = E (i/N)^p``, ``i = −N…N`` (paper: p = 5,
+N = 250, extent E = 2). A lookup maps u to the normalised texture coordinate
+``s = (N + N sign(u) (min(|u|, E)/E)^(1/p) + 0.5) / (2N + 1)`` so that texel
+centres sit exactly on the samples, then filters bilinearly with clamp-to-edge,
+exactly as a GPU sampler does. A scene that only reaches |u|, |v| ≤ E < 2 may bake
+a cropped grid with finer texels; lookups beyond E clamp to the edge.
 """
 from __future__ import annotations
 
@@ -19,31 +20,34 @@ U_MAX = 2.0
 
 @dataclass(frozen=True)
 class TexelGrid:
-    """``half_count`` = N (2N+1 texels per axis), ``exponent`` = p."""
+    """``half_count`` = N (2N+1 texels per axis), ``exponent`` = p, ``extent`` = E."""
 
     half_count: int = DEFAULT_HALF_COUNT
     exponent: float = DEFAULT_EXPONENT
+    extent: float = U_MAX
 
     @property
     def size(self) -> int:
         return 2 * self.half_count + 1
 
     def samples(self) -> np.ndarray:
-        """u (or v) at the texel centres, shape (2N+1,), ascending from −2 to 2."""
+        """u (or v) at the texel centres, shape (2N+1,), ascending from −E to E."""
         i = np.arange(-self.half_count, self.half_count + 1, dtype=np.float64)
-        return U_MAX * np.sign(i) * np.abs(i / self.half_count) ** self.exponent
+        return self.extent * np.sign(i) * np.abs(i / self.half_count) ** self.exponent
 
     def texture_coordinate(self, u: np.ndarray) -> np.ndarray:
-        """Normalised texture coordinate in [0, 1] of lookup coordinate u (|u| > 2 clamps)."""
-        u = np.clip(np.asarray(u, dtype=np.float64), -U_MAX, U_MAX)
+        """Normalised texture coordinate in [0, 1] of lookup coordinate u (|u| > E clamps)."""
+        u = np.clip(np.asarray(u, dtype=np.float64), -self.extent, self.extent)
         n = self.half_count
-        return (n + n * np.sign(u) * (np.abs(u) / U_MAX) ** (1.0 / self.exponent) + 0.5) / self.size
+        return (n + n * np.sign(u) * (np.abs(u) / self.extent) ** (1.0 / self.exponent) + 0.5) / self.size
 
     @classmethod
-    def from_size(cls, size: int, exponent: float = DEFAULT_EXPONENT) -> "TexelGrid":
+    def from_size(cls, size: int, exponent: float = DEFAULT_EXPONENT, extent: float = U_MAX) -> "TexelGrid":
         if size < 3 or size % 2 == 0:
             raise ValueError(f"table resolution must be odd and at least 3 (2N+1), got {size}")
-        return cls(half_count=(size - 1) // 2, exponent=exponent)
+        if not 0 < extent <= U_MAX:
+            raise ValueError(f"grid extent must lie in (0, 2], got {extent}")
+        return cls(half_count=(size - 1) // 2, exponent=exponent, extent=extent)
 
 
 def bilinear_lookup(image: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
