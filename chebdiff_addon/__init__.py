@@ -1,0 +1,9 @@
+"""Blender side of chebdiff (placeholder while the modules land)."""
+
+
+def register():
+    pass
+
+
+def unregister():
+    pass
