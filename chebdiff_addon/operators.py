@@ -1,0 +1,398 @@
+"""Operators (thin: the logic lives in :mod:`.bake_job` and :mod:`.table_images`).
+
+- ``chebdiff.import_heightfield``: choose a height-field file (sets source = FILE).
+- ``chebdiff.bake``: bake the tables. Interactive: modal, a worker thread computes,
+  an event timer polls it and applies the result on the main thread; progress in the
+  status bar and the panel; Esc / right-click cancels. Background mode
+  (``bpy.app.background``) or EXEC: synchronous.
+- ``chebdiff.cancel_bake``: cancel a running bake (panel button).
+- ``chebdiff.apply_skin``: "Add Diffraction Skin" to the selected objects.
+- ``chebdiff.load_tables``: use tables from an .exr written by ``python -m precompute bake``.
+- ``chebdiff.remove_skin``: take the skin off the selected objects (and delete unused data).
+"""
+from __future__ import annotations
+
+import os
+
+import bpy
+from bpy.props import BoolProperty, StringProperty
+from bpy_extras.io_utils import ImportHelper
+
+from ..precompute import heightfield as hf
+from ..precompute.tablefile import TableFileError, load_tables
+from . import bake_job, table_images
+
+SHADEABLE_TYPES = {'MESH', 'CURVE', 'SURFACE', 'META', 'FONT'}
+
+
+def target_material(context, name: str = "") -> bpy.types.Material | None:
+    """The named material, else the one being edited, else the active object's."""
+    if name:
+        return bpy.data.materials.get(name)
+    material = getattr(context, "material", None)
+    if material is not None:
+        return material
+    obj = getattr(context, "active_object", None) or getattr(context, "object", None)
+    return obj.active_material if obj is not None else None
+
+
+def selected_shadeable(context) -> list:
+    objects = [o for o in (getattr(context, "selected_objects", None) or []) if o.type in SHADEABLE_TYPES]
+    active = getattr(context, "active_object", None)
+    if not objects and active is not None and active.type in SHADEABLE_TYPES:
+        objects = [active]
+    return objects
+
+
+def assign_material(obj, material: bpy.types.Material) -> None:
+    """Put ``material`` in the object's active slot (a first slot if it has none)."""
+    if obj.data is None or not hasattr(obj.data, "materials"):
+        return
+    if len(obj.material_slots) == 0:
+        obj.data.materials.append(material)
+    else:
+        obj.material_slots[obj.active_material_index].material = material
+
+
+def has_tables(material) -> bool:
+    return material is not None and table_images.table_images(material) is not None
+
+
+def redraw_panels(context) -> None:
+    screen = getattr(context, "screen", None)
+    if screen is None:
+        return
+    for area in screen.areas:
+        if area.type in {'PROPERTIES', 'VIEW_3D'}:
+            area.tag_redraw()
+
+
+class CHEBDIFF_OT_import_heightfield(bpy.types.Operator, ImportHelper):
+    """Choose a height-field file for the diffraction bake"""
+
+    bl_idname = "chebdiff.import_heightfield"
+    bl_label = "Import Height Field"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    filter_glob: StringProperty(default=";".join(f"*{e}" for e in hf.SUPPORTED_EXTENSIONS), options={'HIDDEN'})
+    material: StringProperty(name="Material", default="", options={'SKIP_SAVE'})
+    check: BoolProperty(name="Check File", description="Load the file once to check it", default=True)
+
+    def execute(self, context):
+        material = target_material(context, self.material)
+        if material is None:
+            self.report({'ERROR'}, "no material to set the height field on (select an object with a material)")
+            return {'CANCELLED'}
+        path = bpy.path.abspath(self.filepath)
+        if os.path.splitext(path)[1].lower() not in hf.SUPPORTED_EXTENSIONS:
+            self.report({'ERROR'}, f"{path}: unsupported height-field type; supported: "
+                                   f"{', '.join(hf.SUPPORTED_EXTENSIONS)}")
+            return {'CANCELLED'}
+        settings = material.chebdiff
+        if self.check:
+            candidate = bake_job.BakeSettings(source='FILE', filepath=path, pixel_size_um=settings.pixel_size_um,
+                                              height_um=settings.height_um)
+            try:
+                field, messages = bake_job.load_field(candidate)
+            except bake_job.BakeError as exc:
+                settings.last_error = str(exc)
+                self.report({'ERROR'}, str(exc))
+                return {'CANCELLED'}
+            for message in messages:
+                self.report({'WARNING'}, message)
+        settings.filepath = self.filepath
+        settings.source = 'FILE'
+        settings.last_error = ""
+        self.report({'INFO'}, f"height field {os.path.basename(path)} set on {material.name!r}; bake to use it")
+        return {'FINISHED'}
+
+
+class CHEBDIFF_OT_bake(bpy.types.Operator):
+    """Bake the diffraction lookup tables of the material (Esc or right-click cancels)"""
+
+    bl_idname = "chebdiff.bake"
+    bl_label = "Bake Diffraction Tables"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    material: StringProperty(name="Material", default="", options={'SKIP_SAVE'})
+
+    _timer = None
+    _job = None
+
+    @classmethod
+    def poll(cls, context):
+        return True
+
+    def _material(self, context):
+        material = target_material(context, self.material)
+        if material is None:
+            self.report({'ERROR'}, f"no material {self.material!r}" if self.material
+                        else "no material to bake (select an object with a material, or use Add Diffraction Skin)")
+        return material
+
+    def execute(self, context):
+        material = self._material(context)
+        if material is None:
+            return {'CANCELLED'}
+        if material.name in bake_job.ACTIVE_JOBS:
+            self.report({'ERROR'}, f"a bake of {material.name!r} is already running")
+            return {'CANCELLED'}
+        last = [-1]
+
+        def progress(fraction, message):
+            step = int(fraction * 10)
+            if step != last[0]:
+                last[0] = step
+                print(f"chebdiff: bake {material.name}: {fraction * 100:3.0f}% {message}", flush=True)
+
+        level, message = bake_job.bake_material(material, progress=progress)
+        self.report({level}, message)
+        return {'CANCELLED'} if level == 'ERROR' else {'FINISHED'}
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        material = self._material(context)
+        if material is None:
+            return {'CANCELLED'}
+        if material.name in bake_job.ACTIVE_JOBS:
+            self.report({'ERROR'}, f"a bake of {material.name!r} is already running")
+            return {'CANCELLED'}
+        try:
+            job = bake_job.new_job(material)
+        except bake_job.BakeError as exc:
+            material.chebdiff.last_error = str(exc)
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        self.material = material.name
+        self._job = job
+        bake_job.ACTIVE_JOBS[material.name] = job
+        job.start()
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        self._timer = wm.event_timer_add(0.2, window=context.window)
+        wm.modal_handler_add(self)
+        self._status(context, f"chebdiff: baking {material.name} (Esc to cancel)")
+        return {'RUNNING_MODAL'}
+
+    @staticmethod
+    def _status(context, text):
+        workspace = getattr(context, "workspace", None)
+        if workspace is not None:
+            workspace.status_text_set(text)
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type in {'ESC', 'RIGHTMOUSE'} and event.value == 'PRESS' and not job.is_cancelled():
+            job.cancel()
+            self._status(context, f"chebdiff: cancelling the bake of {job.material_name}…")
+            return {'RUNNING_MODAL'}
+        if event.type == 'TIMER':
+            if job.finished:
+                return self._finish(context)
+            context.window_manager.progress_update(int(job.fraction * 100))
+            self._status(context, f"chebdiff: baking {job.material_name}: {job.fraction * 100:.0f}% "
+                                  f"{job.message} (Esc to cancel)")
+            redraw_panels(context)
+        return {'PASS_THROUGH'}
+
+    def _finish(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        self._status(context, None)
+        job = self._job
+        level, message = bake_job.finish_job(bpy.data.materials.get(job.material_name), job)
+        self.report({level}, message)
+        redraw_panels(context)
+        return {'CANCELLED'} if level == 'ERROR' or job.state == 'CANCELLED' else {'FINISHED'}
+
+    def cancel(self, context):  # Blender closes the window / file while the modal runs
+        if self._job is not None:
+            self._job.cancel()
+            self._job.join(5.0)
+            bake_job.ACTIVE_JOBS.pop(self._job.material_name, None)
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            context.window_manager.progress_end()
+
+
+class CHEBDIFF_OT_cancel_bake(bpy.types.Operator):
+    """Cancel the running bake of this material (the previous tables are kept)"""
+
+    bl_idname = "chebdiff.cancel_bake"
+    bl_label = "Cancel Bake"
+
+    material: StringProperty(name="Material", default="", options={'SKIP_SAVE'})
+
+    def execute(self, context):
+        material = target_material(context, self.material)
+        job = bake_job.ACTIVE_JOBS.get(material.name) if material is not None else None
+        if job is None:
+            self.report({'WARNING'}, "no bake is running")
+            return {'CANCELLED'}
+        job.cancel()
+        return {'FINISHED'}
+
+
+class CHEBDIFF_OT_apply_skin(bpy.types.Operator):
+    """Give the selected objects the diffraction material (baking the tables first if needed)"""
+
+    bl_idname = "chebdiff.apply_skin"
+    bl_label = "Add Diffraction Skin"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    material: StringProperty(name="Material", description="Material to use (created if missing)",
+                             default=bake_job.DEFAULT_MATERIAL_NAME)
+    new_material: BoolProperty(name="New Material", description="Always create a new material", default=False)
+    bake: BoolProperty(name="Bake", description="Bake the tables if the material has none", default=True)
+
+    @classmethod
+    def poll(cls, context):
+        return bool(selected_shadeable(context))
+
+    def execute(self, context):
+        objects = selected_shadeable(context)
+        if not objects:
+            self.report({'ERROR'}, "select a mesh (or curve, text, surface) object")
+            return {'CANCELLED'}
+        name = self.material or bake_job.DEFAULT_MATERIAL_NAME
+        material = None if self.new_material else bpy.data.materials.get(name)
+        if material is None:
+            material = bpy.data.materials.new(name)
+        for obj in objects:
+            assign_material(obj, material)
+        names = ", ".join(o.name for o in objects)
+        if has_tables(material):
+            try:
+                bake_job.build_material(material)
+            except bake_job.BakeError as exc:
+                self.report({'WARNING'}, f"{material.name!r} on {names}: {exc}")
+                return {'FINISHED'}
+            self.report({'INFO'}, f"{material.name!r} on {names}")
+            return {'FINISHED'}
+        if not self.bake:
+            self.report({'INFO'}, f"{material.name!r} on {names} (not baked yet)")
+            return {'FINISHED'}
+        if bpy.app.background or context.window is None:
+            level, message = bake_job.bake_material(material)
+            self.report({level}, f"{material.name!r} on {names}: {message}")
+            return {'CANCELLED'} if level == 'ERROR' else {'FINISHED'}
+        bpy.ops.chebdiff.bake('INVOKE_DEFAULT', material=material.name)
+        self.report({'INFO'}, f"{material.name!r} on {names}; baking its tables…")
+        return {'FINISHED'}
+
+
+class CHEBDIFF_OT_load_tables(bpy.types.Operator, ImportHelper):
+    """Use tables from an OpenEXR table file (made by python -m precompute bake)"""
+
+    bl_idname = "chebdiff.load_tables"
+    bl_label = "Load Tables"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    filename_ext = ".exr"
+    filter_glob: StringProperty(default="*.exr", options={'HIDDEN'})
+    material: StringProperty(name="Material", default="", options={'SKIP_SAVE'})
+
+    def execute(self, context):
+        path = bpy.path.abspath(self.filepath)
+        material = target_material(context, self.material)
+        if material is None:
+            objects = selected_shadeable(context)
+            if not objects:
+                self.report({'ERROR'}, f"{path}: no material or object to load the tables onto")
+                return {'CANCELLED'}
+            material = bpy.data.materials.get(bake_job.DEFAULT_MATERIAL_NAME) or \
+                bpy.data.materials.new(bake_job.DEFAULT_MATERIAL_NAME)
+            for obj in objects:
+                assign_material(obj, material)
+        try:
+            tables = load_tables(path)
+        except TableFileError as exc:
+            material.chebdiff.last_error = str(exc)
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        except Exception as exc:  # never leave Blender in a bad state over a file
+            message = f"{path}: cannot read tables ({type(exc).__name__}: {exc})"
+            material.chebdiff.last_error = message
+            self.report({'ERROR'}, message)
+            return {'CANCELLED'}
+        try:
+            bake_job.apply_tables(material, tables)
+        except Exception as exc:
+            self.report({'ERROR'}, f"{path}: loaded, but storing the tables failed: {exc}")
+            return {'CANCELLED'}
+        s = material.chebdiff
+        s.max_L = tables.count
+        s.resolution = tables.grid.size
+        s.domain = 'REACHABLE' if tables.domain == "reachable" else 'PAPER'
+        level = 'WARNING' if s.last_warning else 'INFO'
+        self.report({level}, f"loaded {tables.count} {tables.method} tables ({tables.grid.size}²) from "
+                             f"{os.path.basename(path)} into {material.name!r}"
+                             + (f" ({s.last_warning})" if s.last_warning else ""))
+        return {'FINISHED'}
+
+
+class CHEBDIFF_OT_remove_skin(bpy.types.Operator):
+    """Remove the diffraction material from the selected objects"""
+
+    bl_idname = "chebdiff.remove_skin"
+    bl_label = "Remove Diffraction Skin"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    delete_unused: BoolProperty(name="Delete Unused", default=True,
+                                description="Delete the material and its table images once no object uses it")
+
+    @classmethod
+    def poll(cls, context):
+        return bool(selected_shadeable(context))
+
+    def execute(self, context):
+        removed = set()
+        for obj in selected_shadeable(context):
+            for slot in obj.material_slots:
+                material = slot.material
+                if material is not None and (table_images.TABLES_PROPERTY in material
+                                             or material.chebdiff.status != 'NONE'
+                                             or material.name.startswith(bake_job.DEFAULT_MATERIAL_NAME)):
+                    removed.add(material.name)
+                    slot.material = None
+        deleted = 0
+        if self.delete_unused:
+            for name in sorted(removed):
+                material = bpy.data.materials.get(name)
+                if material is not None and material.users == 0 and name not in bake_job.ACTIVE_JOBS:
+                    table_images.remove_table_images(name)
+                    bpy.data.materials.remove(material)
+                    deleted += 1
+        if not removed:
+            self.report({'WARNING'}, "no diffraction skin on the selected objects")
+            return {'CANCELLED'}
+        self.report({'INFO'}, f"removed {', '.join(sorted(removed))}" + (f" (deleted {deleted})" if deleted else ""))
+        return {'FINISHED'}
+
+
+CLASSES = (
+    CHEBDIFF_OT_import_heightfield,
+    CHEBDIFF_OT_bake,
+    CHEBDIFF_OT_cancel_bake,
+    CHEBDIFF_OT_apply_skin,
+    CHEBDIFF_OT_load_tables,
+    CHEBDIFF_OT_remove_skin,
+)
+
+
+def menu_func(self, context):
+    self.layout.operator(CHEBDIFF_OT_apply_skin.bl_idname, icon='MATERIAL')
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+    bpy.types.VIEW3D_MT_object.append(menu_func)
+
+
+def unregister():
+    bpy.types.VIEW3D_MT_object.remove(menu_func)
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)
