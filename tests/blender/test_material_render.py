@@ -1,0 +1,309 @@
+"""Real renders of the Diffraction Skin material against the NumPy specification.
+
+A small finger-nanostructure field (64², 0.1 µm pixels) is baked at table resolution
+51 with the extension's own precompute, stored with A's ``bake_job.apply_tables`` (packed
+float images + metadata) and shaded by ``material.ensure_diffraction_material``. A large
+plane under a sun is seen by a wide perspective camera (so that every pixel has its own
+ωv, across the specular peak and the first diffraction orders); each render is compared
+per pixel with ``Tables.evaluate`` for the exact pixel-centre directions, converted to
+Linear Rec.709 × gain:
+
+- Cycles + OSL, Cycles + node path, EEVEE (node path with exact in-node bilinear lookups);
+- within 2 % of the image maximum everywhere, and 2 % per pixel where the value is
+  above 5 % of the maximum.
+
+The helpers here are shared with ``test_saved_file.py``.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+
+def rec709(xyz: np.ndarray) -> np.ndarray:
+    """The independent oracle: colour-science's XYZ (E) → Linear Rec.709 (Bradford)."""
+    import colour as cs
+
+    illuminant = cs.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["E"]
+    return cs.XYZ_to_RGB(xyz, "sRGB", illuminant=illuminant, chromatic_adaptation_transform="Bradford")
+
+
+SIZE = 32
+GAIN = 20.0
+SUN_THETA_DEG = 25.0
+ORIENTATION_DEG = 20.0
+L_USED = 6
+TOL = 0.02
+
+pytestmark = pytest.mark.slow
+
+
+# --------------------------------------------------------------------------- helpers
+
+def eevee_engine(bpy) -> str:
+    items = bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items.keys()
+    return "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in items else "BLENDER_EEVEE"
+
+
+def bake_tables(pkg):
+    """Method M tables of a small finger field (the extension's own precompute)."""
+    import importlib
+
+    heightfield = importlib.import_module(pkg.__name__ + ".precompute.heightfield")
+    chebyshev = importlib.import_module(pkg.__name__ + ".precompute.chebyshev")
+    texgrid = importlib.import_module(pkg.__name__ + ".precompute.texgrid")
+    field = heightfield.finger_nanostructure(64, 0.1)
+    return chebyshev.bake_chebyshev(field, max_L=8, grid=texgrid.TexelGrid.from_size(51))
+
+
+def sun_direction(theta_deg: float = SUN_THETA_DEG) -> np.ndarray:
+    """ωi (world, toward the sun): the sun's +Z axis after a rotation about Y by θ."""
+    t = math.radians(theta_deg)
+    return np.array([math.sin(t), 0.0, math.cos(t)])
+
+
+def camera_pose(theta_deg: float = SUN_THETA_DEG, distance: float = 4.0):
+    """Camera on the mirror direction of the sun, looking at the origin."""
+    t = math.radians(theta_deg)
+    location = np.array([-math.sin(t), 0.0, math.cos(t)]) * distance
+    # rotate the camera's −Z onto −location: rotation about Y by −θ (camera looks along −Z)
+    rotation = (0.0, -t, 0.0)
+    return location, rotation
+
+
+def build_scene(bpy, pkg, tables, engine: str, osl: bool = False, size: int = SIZE):
+    """Plane + sun + camera + Diffraction Skin; returns (material, camera, sun)."""
+    scene = bpy.context.scene
+    scene.render.engine = engine
+    if engine == "CYCLES":
+        scene.cycles.shading_system = osl
+        scene.cycles.device = "CPU"
+        scene.cycles.samples = 1
+        scene.cycles.use_adaptive_sampling = False
+        scene.cycles.use_denoising = False
+        scene.cycles.pixel_filter_type = "BOX"
+        scene.cycles.filter_width = 0.01
+        scene.cycles.max_bounces = 0
+        scene.cycles.seed = 0
+    else:
+        scene.eevee.taa_render_samples = 1
+        scene.render.filter_size = 0.0
+    scene.render.resolution_x = scene.render.resolution_y = size
+    scene.render.resolution_percentage = 100
+    scene.render.film_transparent = False
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+    scene.view_settings.exposure = 0.0
+    scene.view_settings.gamma = 1.0
+    world = bpy.data.worlds.new("Black")
+    world.color = (0.0, 0.0, 0.0)
+    if hasattr(world, "use_nodes"):
+        world.use_nodes = True
+    world.node_tree.nodes["Background"].inputs[0].default_value = (0.0, 0.0, 0.0, 1.0)
+    scene.world = world
+
+    mesh = bpy.data.meshes.new("Plane")
+    half = 200.0
+    mesh.from_pydata([(-half, -half, 0), (half, -half, 0), (half, half, 0), (-half, half, 0)], [], [(0, 1, 2, 3)])
+    uv = mesh.uv_layers.new(name="UVMap")
+    for loop, (u, v) in zip(uv.data, [(0, 0), (1, 0), (1, 1), (0, 1)]):
+        loop.uv = (u, v)
+    plane = bpy.data.objects.new("Plane", mesh)
+    scene.collection.objects.link(plane)
+
+    sun_data = bpy.data.lights.new("Sun", "SUN")
+    sun_data.energy = 1.0
+    sun_data.angle = 0.0
+    sun = bpy.data.objects.new("Sun", sun_data)
+    sun.rotation_euler = (0.0, math.radians(SUN_THETA_DEG), 0.0)
+    scene.collection.objects.link(sun)
+
+    cam_data = bpy.data.cameras.new("Camera")
+    cam_data.lens = 18.0
+    cam_data.sensor_fit = "HORIZONTAL"
+    cam_data.sensor_width = 36.0
+    cam_data.clip_end = 5000.0
+    camera = bpy.data.objects.new("Camera", cam_data)
+    location, rotation = camera_pose()
+    camera.location = location
+    camera.rotation_euler = rotation
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+
+    material = bpy.data.materials.new("Skin")
+    plane.data.materials.append(material)
+    s = material.chebdiff
+    s.gain_ru = GAIN
+    s.f0 = 0.04
+    s.orientation_deg = ORIENTATION_DEG
+    s.base_color = (0.0, 0.0, 0.0)
+    s.light_count = 1
+    s.light_1 = sun
+    pkg.chebdiff_addon.bake_job.apply_tables(material, tables)
+    s.L = L_USED
+    pkg.chebdiff_addon.material.update_material_settings(material)
+    silence_base(material)
+    return material, camera, sun
+
+
+def silence_base(material):
+    """Black base with no specular: the render is the diffraction emission alone."""
+    node = material.node_tree.nodes.get("chebdiff Base")
+    node.inputs["Base Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+    for name in ("Specular IOR Level", "Specular"):
+        if name in node.inputs:
+            node.inputs[name].default_value = 0.0
+
+
+def render_pixels(bpy, path: Path) -> np.ndarray:
+    """Render the scene to a 32-bit EXR and read it back: (H, W, 3), row 0 at the bottom."""
+    scene = bpy.context.scene
+    settings = scene.render.image_settings
+    settings.file_format = "OPEN_EXR"
+    settings.color_depth = "32"
+    settings.exr_codec = "ZIP"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    return read_exr(path)
+
+
+def read_exr(path) -> np.ndarray:
+    import OpenEXR
+
+    with OpenEXR.File(str(path)) as exr:
+        channels = exr.channels()
+        if "RGBA" in channels:
+            rgb = np.asarray(channels["RGBA"].pixels, dtype=np.float64)[..., :3]
+        elif "RGB" in channels:
+            rgb = np.asarray(channels["RGB"].pixels, dtype=np.float64)
+        else:
+            rgb = np.stack([np.asarray(channels[c].pixels, dtype=np.float64) for c in ("R", "G", "B")], axis=-1)
+    return rgb[::-1]  # EXR rows run top-down; flip so that row 0 is the bottom
+
+
+def expected_pixels(tables, size: int = SIZE, L: int = L_USED, clamp_negative: bool = False) -> np.ndarray:
+    """Tables.evaluate at each pixel centre's exact directions, in Linear Rec.709 × gain."""
+    location, rotation = camera_pose()
+    cam_data_lens, sensor = 18.0, 36.0
+    half_width = 0.5 * sensor / cam_data_lens
+    centres = ((np.arange(size) + 0.5) / size * 2.0 - 1.0) * half_width
+    x, y = np.meshgrid(centres, centres)  # row 0 = bottom (y < 0)
+    rays_cam = np.stack([x, y, -np.ones_like(x)], axis=-1)
+    ry = rotation[1]
+    rot = np.array([[math.cos(ry), 0.0, math.sin(ry)], [0.0, 1.0, 0.0], [-math.sin(ry), 0.0, math.cos(ry)]])
+    rays = rays_cam @ rot.T
+    hit = rays[..., 2] < -1e-9
+    tpar = np.where(hit, -location[2] / np.where(hit, rays[..., 2], -1.0), 0.0)
+    points = location + tpar[..., None] * rays
+    wv_world = location - points
+    wv_world /= np.linalg.norm(wv_world, axis=-1, keepdims=True)
+    wi_world = np.broadcast_to(sun_direction(), wv_world.shape)
+    phi = math.radians(ORIENTATION_DEG)
+    tangent = np.array([math.cos(phi), math.sin(phi), 0.0])
+    bitangent = np.array([-math.sin(phi), math.cos(phi), 0.0])
+    normal = np.array([0.0, 0.0, 1.0])
+    frame = np.stack([tangent, bitangent, normal])
+    wi = wi_world @ frame.T
+    wv = wv_world @ frame.T
+    xyz = tables.evaluate(wi.reshape(-1, 3), wv.reshape(-1, 3), L=L, f0=0.04).reshape(wi.shape)
+    rgb = rec709(xyz) * GAIN
+    rgb[~hit] = 0.0
+    if clamp_negative:
+        rgb = np.maximum(rgb, 0.0)
+    return rgb
+
+
+def compare(actual: np.ndarray, expected: np.ndarray, tol: float = TOL) -> dict:
+    peak = float(np.abs(expected).max())
+    diff = np.abs(actual - expected)
+    significant = np.abs(expected) > 0.05 * peak
+    rel = diff[significant] / np.abs(expected[significant])
+    return {
+        "peak": peak,
+        "max_abs_rel_to_peak": float(diff.max() / peak),
+        "max_rel_significant": float(rel.max()) if rel.size else 0.0,
+        "p99_rel_significant": float(np.quantile(rel, 0.99)) if rel.size else 0.0,
+        "significant_pixels": int(significant.any(axis=-1).sum()),
+        "ok": bool(diff.max() <= tol * peak and (rel.size == 0 or rel.max() <= tol)),
+    }
+
+
+# --------------------------------------------------------------------------- tests
+
+@pytest.fixture(scope="module")
+def tables(extension):
+    return bake_tables(extension)
+
+
+@pytest.mark.parametrize("case", ["cycles_osl", "cycles_nodes", "eevee"])
+def test_render_matches_specification(case, empty_scene, bpy_module, tables, tmp_path):
+    bpy = bpy_module
+    pkg = empty_scene
+    engine = eevee_engine(bpy) if case == "eevee" else "CYCLES"
+    material, _, _ = build_scene(bpy, pkg, tables, engine, osl=(case == "cycles_osl"))
+    kinds = {node.bl_idname for node in material.node_tree.nodes}
+    assert ("ShaderNodeScript" in kinds) == (case == "cycles_osl")
+    pixels = render_pixels(bpy, tmp_path / f"{case}.exr")
+    expected = expected_pixels(tables, clamp_negative=(case == "eevee"))
+    result = compare(pixels, expected)
+    print(f"{case}: {result}")
+    assert result["peak"] > 0.05, "the test view should see diffraction"
+    assert np.isfinite(pixels).all()
+    assert result["ok"], result
+
+
+def test_light_drivers_follow_the_sun(empty_scene, bpy_module, tables, tmp_path):
+    """Moving the sun changes ωi through drivers only (no rebuild)."""
+    bpy = bpy_module
+    material, _, sun = build_scene(bpy, empty_scene, tables, "CYCLES", size=8)
+    nodes = material.node_tree.nodes
+    sun.rotation_euler = (0.3, 0.5, 0.1)
+    bpy.context.view_layer.update()
+    rotation = nodes["Light 0 Rotation"]
+    got = [rotation.inputs[i].default_value for i in range(3)]
+    assert np.allclose(got, [0.3, 0.5, 0.1], atol=1e-5), got
+    assert nodes["Light 0 Is Sun"].outputs[0].default_value == 1.0
+    sun.data.energy = 3.5
+    bpy.context.view_layer.update()
+    assert abs(nodes["Light 0 Energy"].outputs[0].default_value - 3.5) < 1e-6
+    drivers = material.node_tree.animation_data.drivers
+    assert all(fc.driver.type in {"SUM", "AVERAGE"} for fc in drivers)
+    assert all(v.type in {"TRANSFORMS", "SINGLE_PROP"} for fc in drivers for v in fc.driver.variables)
+
+
+def test_cheap_update_changes_values_in_place(empty_scene, bpy_module, tables):
+    bpy = bpy_module
+    material, _, _ = build_scene(bpy, empty_scene, tables, "CYCLES", size=8)
+    before = {n.name for n in material.node_tree.nodes}
+    material.chebdiff.gain_ru = 123.0
+    material.chebdiff.orientation_deg = 90.0
+    nodes = material.node_tree.nodes
+    assert nodes["Gain"].outputs[0].default_value == pytest.approx(123.0)
+    assert nodes["Orientation Sin"].outputs[0].default_value == pytest.approx(1.0)
+    assert {n.name for n in nodes} == before
+    material.chebdiff.L = 3
+    diff_group = nodes["Light 0 Diffraction"].node_tree
+    images = {n.image.name for n in diff_group.nodes if n.bl_idname == "ShaderNodeTexImage"}
+    assert len(images) == 3
+
+
+def test_colour_matrix_matches_colour_science(extension):
+    import colour as cs
+
+    colour_module = extension.chebdiff_addon.colour
+    xyz = np.random.default_rng(1).random((20, 3))
+    illuminant = cs.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["E"]
+    expected = cs.XYZ_to_RGB(xyz, "sRGB", illuminant=illuminant, chromatic_adaptation_transform="Bradford")
+    assert np.abs(colour_module.xyz_to_working(xyz) - expected).max() < 1e-9
+    aces = cs.XYZ_to_RGB(xyz, "ACEScg", illuminant=illuminant, chromatic_adaptation_transform="Bradford")
+    assert np.abs(colour_module.xyz_to_working(xyz, "ACEScg") - aces).max() < 1e-9
