@@ -17,7 +17,7 @@ Metadata (JSON string, see :func:`describe`) is stored as the custom property
 domain image) and ``chebdiff_scale`` (scales[m], float).
 
 A re-bake rewrites the existing images in place (``image.scale`` when the resolution
-changed), and removes surplus ones, so no orphan datablocks pile up.
+changed; see _write_image), and removes surplus ones, so no orphan datablocks pile up.
 """
 from __future__ import annotations
 
@@ -76,9 +76,18 @@ def _write_image(name: str, rgba: np.ndarray) -> bpy.types.Image:
     if image is None:
         image = bpy.data.images.new(name, width, height, alpha=True, float_buffer=True, is_data=True)
     else:
+        # Rewrite in place (same datablock, so node trees keep pointing at it). A packed image
+        # only repacks from new pixels once its old packed file is gone, and after that it has
+        # no buffer (no file behind it), so it becomes a generated float image of the new size
+        # first; this also covers a resolution change (what image.scale() would do, but
+        # image.scale() needs a loaded buffer, which a just-unpacked image lacks).
         if image.packed_file is not None:
-            # A packed image only repacks from its new pixels once the old packed file is gone.
             image.unpack(method='REMOVE')
+        image.source = 'GENERATED'
+        image.generated_type = 'BLANK'
+        image.use_generated_float = True
+        image.generated_width = width
+        image.generated_height = height
         if tuple(image.size) != (width, height):
             image.scale(width, height)
     image.use_half_precision = False

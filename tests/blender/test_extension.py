@@ -1,14 +1,138 @@
-"""Install, enable, disable, re-enable the extension in a real Blender."""
-import sys
+"""The extension package: manifest, zip contents, install, enable, disable, re-enable."""
+from __future__ import annotations
 
+import sys
+import tomllib
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
 ADDON_MODULE = "bl_ext.user_default.chebdiff"
+OUR_CLASSES = (
+    "ChebdiffMaterialSettings", "ChebdiffSceneSettings",
+    "CHEBDIFF_OT_import_heightfield", "CHEBDIFF_OT_bake", "CHEBDIFF_OT_cancel_bake", "CHEBDIFF_OT_apply_skin",
+    "CHEBDIFF_OT_load_tables", "CHEBDIFF_OT_remove_skin",
+    "CHEBDIFF_PT_material", "CHEBDIFF_PT_sidebar",
+)
+
+
+def _registered(bpy):
+    """Our class names Blender has registered (bpy.types for operators/panels; property groups
+    are not listed there, so their registered subclasses are looked up)."""
+    groups = {c.__name__ for c in bpy.types.PropertyGroup.__subclasses__()
+              if c.__module__.startswith(ADDON_MODULE) and c.is_registered}
+    return [name for name in OUR_CLASSES if hasattr(bpy.types, name) or name in groups]
+
+
+def test_manifest_fields():
+    manifest = tomllib.loads((ROOT / "blender_manifest.toml").read_text(encoding="utf-8"))
+    assert manifest["schema_version"] == "1.0.0"
+    assert manifest["id"] == "chebdiff"
+    assert manifest["type"] == "add-on"
+    assert manifest["blender_version_min"] == "4.2.0"
+    assert manifest["license"] == ["SPDX:GPL-3.0-or-later"]
+    assert "files" in manifest["permissions"]
+    excluded = " ".join(manifest["build"]["paths_exclude_pattern"])
+    for name in ("tests/", "benchmarks/", "scripts/", "docs/", ".venv/", "out/", "dist/", "build/", ".git*",
+                 "__pycache__/", "*.blend1", "Makefile", "pytest.ini", "requirements.txt", ".ci/"):
+        assert name in excluded, name
+
+
+def test_zip_contents(extension_zip):
+    names = zipfile.ZipFile(extension_zip).namelist()
+    assert "blender_manifest.toml" in names and "__init__.py" in names
+    for module in ("properties", "operators", "panels", "bake_job", "table_images", "batch"):
+        assert f"chebdiff_addon/{module}.py" in names
+    assert "precompute/chebyshev.py" in names
+    for name in names:
+        assert not name.startswith(("tests/", "scripts/", "docs/", "benchmarks/", ".venv", "build/", ".git")), name
+        assert "__pycache__" not in name and not name.endswith(".pyc"), name
 
 
 def test_installed_and_enabled(extension, bpy_module):
+    bpy = bpy_module
     assert extension.__name__ == ADDON_MODULE
-    assert ADDON_MODULE in bpy_module.context.preferences.addons
+    assert ADDON_MODULE in bpy.context.preferences.addons
+    assert _registered(bpy) == list(OUR_CLASSES)
+    assert hasattr(bpy.types.Material, "chebdiff") and hasattr(bpy.types.Scene, "chebdiff")
+    assert extension.chebdiff_addon.batch._handle is not None  # the "chebdiff" CLI command
 
 
-def test_empty_scene_reenables(empty_scene, bpy_module):
-    assert ADDON_MODULE in bpy_module.context.preferences.addons
-    assert len(bpy_module.data.objects) == 0
+def test_disable_and_reenable(empty_scene, bpy_module):
+    import addon_utils
+
+    bpy = bpy_module
+
+    def fail(exc):
+        raise exc
+
+    addon_utils.disable(ADDON_MODULE, default_set=True, handle_error=fail)
+    try:
+        assert ADDON_MODULE not in bpy.context.preferences.addons
+        assert _registered(bpy) == []
+        assert not hasattr(bpy.types.Material, "chebdiff")
+        assert not hasattr(bpy.types.Scene, "chebdiff")
+        assert sys.modules[ADDON_MODULE].chebdiff_addon.batch._handle is None
+        assert not [f for f in bpy.types.VIEW3D_MT_object._dyn_ui_initialize() if "chebdiff" in getattr(f, "__module__", "")]
+    finally:
+        addon_utils.enable(ADDON_MODULE, default_set=True, handle_error=fail)
+    assert _registered(bpy) == list(OUR_CLASSES)
+    material = bpy.data.materials.new("After re-enable")
+    assert material.chebdiff.resolution == 251
+    # a second cycle, as a user toggling the checkbox would
+    addon_utils.disable(ADDON_MODULE, default_set=True, handle_error=fail)
+    addon_utils.enable(ADDON_MODULE, default_set=True, handle_error=fail)
+    assert _registered(bpy) == list(OUR_CLASSES)
+
+
+def test_factory_reset_fixture(empty_scene, bpy_module):
+    bpy = bpy_module
+    assert ADDON_MODULE in bpy.context.preferences.addons
+    assert len(bpy.data.objects) == 0 and len(bpy.data.materials) == 0
+    assert bpy.context.scene.chebdiff.viewport_preview is False
+
+
+def test_property_defaults(empty_scene, bpy_module):
+    s = bpy_module.data.materials.new("Defaults").chebdiff
+    assert (s.source, s.method, s.L, s.max_L, s.resolution, s.illuminant) == ('BUILTIN', 'CHEBYSHEV', 2, 4, 251, 'E')
+    assert s.pixel_size_um == pytest.approx(0.1) and s.height_um == pytest.approx(0.3)
+    assert s.gain_ru == pytest.approx(1000.0) and s.f0 == pytest.approx(0.04)
+    assert s.light_count == 1 and s.status == 'NONE'
+    s.resolution = 100
+    assert s.resolution == 101  # odd: 2N+1
+
+
+def test_light_pointer_accepts_lights_only(empty_scene, bpy_module):
+    properties = empty_scene.chebdiff_addon.properties
+    bpy = bpy_module
+    s = bpy.data.materials.new("Lights").chebdiff
+    prop = type(s).bl_rna.properties["light_1"]
+    light = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", 'SUN'))
+    empty = bpy.data.objects.new("Empty", None)
+    s.light_1 = light
+    assert s.used_lights() == [light]
+    assert prop.fixed_type.identifier == "Object"
+    poll = properties._is_light
+    assert poll(s, light) and not poll(s, empty)
+
+
+def test_build_with_cached_wheels(tmp_path):
+    """A full build with wheels, when build/wheels already holds the linux wheels (no download)."""
+    import importlib.util
+
+    cache = ROOT / "build" / "wheels" / "linux-x64"
+    if not cache.is_dir() or len(list(cache.glob("*.whl"))) < 8:
+        pytest.skip("no cached wheels (run `make extension` once)")
+    spec = importlib.util.spec_from_file_location("chebdiff_build_extension", ROOT / "scripts" / "build_extension.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    zips = module.build_extension(tmp_path, wheels=True, platforms=["linux-x64"])
+    assert len(zips) == 1
+    with zipfile.ZipFile(zips[0]) as z:
+        manifest = tomllib.loads(z.read("blender_manifest.toml").decode())
+        wheels = manifest["wheels"]
+        assert {Path(w).name.split("-")[0].lower() for w in wheels} >= {"scipy", "colour_science", "openexr"}
+        for w in wheels:
+            assert w.removeprefix("./") in z.namelist()
