@@ -1,0 +1,661 @@
+"""Viewport preview of Diffraction Skin materials: a GLSL draw handler in the 3D viewport.
+
+When ``scene.chebdiff.viewport_preview`` is on, every visible mesh object with a
+Diffraction Skin material (tables readable through ``table_images.read_tables``) is
+drawn once more after the scene (``POST_VIEW``) with ``shaders/chebdiff_functions.glsl``:
+depth-tested against the scene (``LESS_EQUAL``, no depth writes, a tiny depth bias so
+that the surface wins over itself), blended additively, lit by the material's lights
+(or the scene's), with its gain and orientation. This is the same runtime function the
+OSL and node paths evaluate, checked against ``Tables.evaluate`` on real OpenGL by
+``tests/test_glsl.py`` (which loads this module's packing and source assembly).
+
+Design:
+- One functions file, unchanged; Blender adds its declarations through
+  ``GPUShaderCreateInfo`` (:func:`create_info`), the test harness through plain
+  uniforms. Tables go into one ``sampler2DArray`` (RGBA32F): layer m holds
+  (X, Y, Z, scales[m]), layer L the per-texel w domain when the tables have one
+  (:func:`table_layers`). The bilinear filter is done in the shader with texelFetch,
+  so GPU fixed-point filter weights never limit the accuracy.
+- Lazy: nothing is compiled or uploaded until the preview is on and a view is drawn.
+  GPU batches (world-space positions, normals, tangents from the UV map via
+  ``mesh.calc_tangents``) are cached per object and rebuilt when a depsgraph update
+  marks the object dirty; textures are cached per material and dropped when the
+  material or an image changes. Everything is freed when the preview is turned off,
+  on file load (``load_pre``) and on :func:`unregister`.
+- In background mode (``bpy.app.background``) :func:`register` does nothing: the
+  ``gpu`` module cannot draw there.
+
+Colour: the shader writes linear Rec.709 (XYZ through :data:`XYZ_TO_REC709`, then
+× light colour × strength × gain, negative channels clamped) into the viewport's
+framebuffer; Blender's view transform is not applied to draw-handler output.
+
+The pure-data helpers (:func:`table_layers`, :func:`table_uniforms`,
+:func:`mesh_arrays`, :func:`fragment_source`) need no GPU and are unit-tested.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+try:  # the pure helpers are importable without Blender (the GLSL harness loads this file)
+    import bpy
+except ImportError:  # pragma: no cover - outside Blender
+    bpy = None
+
+SHADER_DIR = Path(__file__).resolve().parent.parent / "shaders"
+FUNCTIONS_PATH = SHADER_DIR / "chebdiff_functions.glsl"
+
+#: Lights the shader loops over (push-constant arrays); more are ignored (strongest kept).
+MAX_LIGHTS = 8
+#: XYZ → Linear Rec.709 (colour-science 0.4.6 ``XYZ_to_RGB(…, 'sRGB', illuminant=E,
+#: chromatic_adaptation_transform='Bradford')``): rgb = XYZ_TO_REC709 @ xyz.
+XYZ_TO_REC709 = np.array([
+    [3.14629806, -1.66626548, -0.48018930],
+    [-0.99518780, 1.95557542, 0.03971153],
+    [0.06366240, -0.21458888, 1.15100091],
+])
+#: Clip-space depth bias (× w) so the preview passes LESS_EQUAL over the same triangles.
+DEPTH_BIAS = 2e-6
+
+METHOD_CODES = {"chebyshev": 0, "taylor": 1}
+
+
+# ---------------------------------------------------------------------------
+# Pure data: table packing, uniforms, shader sources
+# ---------------------------------------------------------------------------
+
+def functions_source() -> str:
+    """The GLSL functions file, as shipped (shared with the test harness)."""
+    return FUNCTIONS_PATH.read_text(encoding="utf-8")
+
+
+def table_layers(tables) -> np.ndarray:
+    """float32 (layers, G, G, 4) texture-array data for a ``precompute.tables.Tables``.
+
+    Layer m < L: RGBA = (X, Y, Z stored values, scales[m]); layer L, only for a
+    per-texel domain: RG = (w_lo, w_hi). Row 0 is v = −E (bottom), as in the tables
+    and in OpenGL/Blender textures.
+    """
+    images = np.asarray(tables.images, dtype=np.float32)
+    count, height, width, _ = images.shape
+    has_domain = tables.method == "chebyshev" and tables.w_range is not None
+    layers = np.zeros((count + int(has_domain), height, width, 4), dtype=np.float32)
+    layers[:count, ..., :3] = images
+    scales = np.asarray(tables.scales, dtype=np.float64)
+    if not np.all(np.isfinite(scales)) or np.any(np.abs(scales) > 3.0e38):
+        raise ValueError("table scales do not fit float32")
+    layers[:count, ..., 3] = scales.astype(np.float32)[:, None, None]
+    if has_domain:
+        layers[count, ..., :2] = np.asarray(tables.w_range, dtype=np.float32)
+    return layers
+
+
+def table_uniforms(tables, L: int | None = None) -> dict:
+    """The functions file's integer/float parameters for a table set (f0 excluded)."""
+    grid = tables.grid
+    count = tables.count if L is None else max(1, min(int(L), tables.count))
+    return {
+        "chebdiff_count": int(count),
+        "chebdiff_method": METHOD_CODES[tables.method],
+        "chebdiff_domain": int(tables.method == "chebyshev" and tables.w_range is not None),
+        "chebdiff_grid_n": int(grid.half_count),
+        "chebdiff_grid_exponent": float(grid.exponent),
+        "chebdiff_grid_extent": float(grid.extent),
+    }
+
+
+def matrix_columns(matrix) -> list[float]:
+    """A 3×3 matrix as the 9 floats of a GLSL mat3 (column-major)."""
+    return [float(x) for x in np.asarray(matrix, dtype=np.float64).T.ravel()]
+
+
+VERTEX_MAIN = """
+void main()
+{
+  chebdiff_P = pos;
+  chebdiff_N = nor;
+  chebdiff_T = tan;
+  gl_Position = chebdiff_view_projection * vec4(pos, 1.0);
+  gl_Position.z -= CHEBDIFF_DEPTH_BIAS * gl_Position.w;
+}
+"""
+
+FRAGMENT_MAIN = """
+void main()
+{
+  vec3 T, B, N;
+  chebdiff_frame(chebdiff_N, chebdiff_T, chebdiff_angle, T, B, N);
+  vec3 to_view = chebdiff_view.w > 0.5 ? chebdiff_view.xyz - chebdiff_P : chebdiff_view.xyz;
+  vec3 wv = chebdiff_local(chebdiff_safe_normalize(to_view), T, B, N);
+  vec3 rgb = vec3(0.0);
+  for (int i = 0; i < CHEBDIFF_MAX_LIGHTS; ++i) {
+    if (i >= chebdiff_light_count) {
+      break;
+    }
+    vec4 light = chebdiff_light_vector[i];
+    vec3 to_light = light.w > 0.5 ? light.xyz - chebdiff_P : light.xyz;
+    vec3 wi = chebdiff_local(chebdiff_safe_normalize(to_light), T, B, N);
+    rgb += chebdiff_light_colour[i].rgb * chebdiff_to_working(chebdiff_xyz_to_rgb, chebdiff_xyz(wi, wv));
+  }
+  rgb = clamp(chebdiff_gain * rgb, vec3(0.0), vec3(CHEBDIFF_MAX_VALUE));
+  chebdiff_colour = vec4(rgb, 1.0);
+}
+"""
+
+
+def fragment_source(functions: str | None = None) -> str:
+    """Functions file (unchanged) + the viewport's main()."""
+    return (functions_source() if functions is None else functions) + FRAGMENT_MAIN
+
+
+def create_info():
+    """GPUShaderCreateInfo of the viewport shader (no compilation: safe in background)."""
+    import gpu
+
+    info = gpu.types.GPUShaderCreateInfo()
+    info.define("CHEBDIFF_MAX_LIGHTS", str(MAX_LIGHTS))
+    info.define("CHEBDIFF_DEPTH_BIAS", repr(float(DEPTH_BIAS)))
+    info.push_constant("MAT4", "chebdiff_view_projection")
+    info.push_constant("VEC4", "chebdiff_view")
+    info.push_constant("MAT3", "chebdiff_xyz_to_rgb")
+    info.push_constant("INT", "chebdiff_count")
+    info.push_constant("INT", "chebdiff_method")
+    info.push_constant("INT", "chebdiff_domain")
+    info.push_constant("INT", "chebdiff_grid_n")
+    info.push_constant("FLOAT", "chebdiff_grid_exponent")
+    info.push_constant("FLOAT", "chebdiff_grid_extent")
+    info.push_constant("FLOAT", "chebdiff_f0")
+    info.push_constant("FLOAT", "chebdiff_gain")
+    info.push_constant("FLOAT", "chebdiff_angle")
+    info.push_constant("INT", "chebdiff_light_count")
+    info.push_constant("VEC4", "chebdiff_light_vector", MAX_LIGHTS)
+    info.push_constant("VEC4", "chebdiff_light_colour", MAX_LIGHTS)
+    info.sampler(0, "FLOAT_2D_ARRAY", "chebdiff_tables")
+    iface = gpu.types.GPUStageInterfaceInfo("chebdiff_viewport_iface")
+    iface.smooth("VEC3", "chebdiff_P")
+    iface.smooth("VEC3", "chebdiff_N")
+    iface.smooth("VEC4", "chebdiff_T")
+    info.vertex_in(0, "VEC3", "pos")
+    info.vertex_in(1, "VEC3", "nor")
+    info.vertex_in(2, "VEC4", "tan")
+    info.vertex_out(iface)
+    info.fragment_out(0, "VEC4", "chebdiff_colour")
+    info.vertex_source(VERTEX_MAIN)
+    info.fragment_source(fragment_source())
+    return info, iface  # the caller keeps iface alive until the shader is compiled
+
+
+# ---------------------------------------------------------------------------
+# Pure data: mesh arrays
+# ---------------------------------------------------------------------------
+
+def _foreach(collection, attr, count, width, dtype=np.float32):
+    out = np.empty(count * width, dtype=dtype)
+    collection.foreach_get(attr, out)
+    return out.reshape(count, width) if width > 1 else out
+
+
+def _needs_triangulation(mesh) -> bool:
+    if not len(mesh.polygons):
+        return False
+    totals = _foreach(mesh.polygons, "loop_total", len(mesh.polygons), 1, np.int32)
+    return bool(np.any(totals > 4))
+
+
+def mesh_arrays(mesh, matrix_world=None, uv_map: str | None = None) -> dict:
+    """World-space per-corner arrays of a mesh for the preview batch.
+
+    Returns ``{"pos": (C, 3), "nor": (C, 3), "tan": (C, 4), "tris": {material_index:
+    (T, 3) corner indices}, "has_uv": bool}``, float32/uint32. Normals are the
+    corner (split) normals through the inverse transpose of ``matrix_world``;
+    tangents come from ``mesh.calc_tangents(uvmap=…)`` (MikkTSpace: U direction of
+    the UV map, w = bitangent sign), through ``matrix_world``. A mesh without a UV
+    map gets zero tangents (the shader then picks any frame). Ngons are triangulated
+    on a temporary copy first (calc_tangents only takes tris and quads); the given
+    mesh is never changed except for its cached tangents.
+    """
+    temporary = None
+    try:
+        if _needs_triangulation(mesh):
+            import bmesh
+
+            temporary = mesh.copy()
+            bm = bmesh.new()
+            try:
+                bm.from_mesh(temporary)
+                bmesh.ops.triangulate(bm, faces=bm.faces[:])
+                bm.to_mesh(temporary)
+            finally:
+                bm.free()
+            mesh = temporary
+        return _mesh_arrays(mesh, matrix_world, uv_map)
+    finally:
+        if temporary is not None and bpy is not None:
+            bpy.data.meshes.remove(temporary)
+
+
+def _mesh_arrays(mesh, matrix_world, uv_map):
+    corners = len(mesh.loops)
+    verts = len(mesh.vertices)
+    co = _foreach(mesh.vertices, "co", verts, 3)
+    corner_vert = _foreach(mesh.loops, "vertex_index", corners, 1, np.int32)
+    pos = co[corner_vert].astype(np.float64) if corners else np.zeros((0, 3))
+    if hasattr(mesh, "corner_normals"):  # Blender ≥ 4.1
+        nor = _foreach(mesh.corner_normals, "vector", len(mesh.corner_normals), 3).astype(np.float64)
+    else:  # pragma: no cover - older Blender
+        mesh.calc_normals_split()
+        nor = _foreach(mesh.loops, "normal", corners, 3).astype(np.float64)
+    tan = np.zeros((corners, 4))
+    has_uv = len(mesh.uv_layers) > 0
+    if has_uv and corners:
+        name = uv_map if uv_map and uv_map in mesh.uv_layers else None
+        if name is None:
+            active = mesh.uv_layers.active
+            name = active.name if active is not None else mesh.uv_layers[0].name
+        try:
+            mesh.calc_tangents(uvmap=name)
+            tan[:, :3] = _foreach(mesh.loops, "tangent", corners, 3)
+            tan[:, 3] = _foreach(mesh.loops, "bitangent_sign", corners, 1)
+        except RuntimeError:
+            has_uv = False
+            tan[:] = 0.0
+    if matrix_world is not None:
+        m = np.array(matrix_world, dtype=np.float64).reshape(4, 4)
+        lin = m[:3, :3]
+        pos = pos @ lin.T + m[:3, 3]
+        try:
+            normal_matrix = np.linalg.inv(lin).T
+        except np.linalg.LinAlgError:
+            normal_matrix = lin
+        nor = nor @ normal_matrix.T
+        tan[:, :3] = tan[:, :3] @ lin.T
+        if np.linalg.det(lin) < 0:  # a mirroring transform flips the bitangent's handedness
+            tan[:, 3] = -tan[:, 3]
+    nor = _normalised(nor)
+    tan[:, :3] = _normalised(tan[:, :3])
+    mesh.calc_loop_triangles()
+    ntri = len(mesh.loop_triangles)
+    tri_loops = _foreach(mesh.loop_triangles, "loops", ntri, 3, np.int32) if ntri else np.zeros((0, 3), np.int32)
+    tri_mat = (_foreach(mesh.loop_triangles, "material_index", ntri, 1, np.int32)
+               if ntri else np.zeros(0, np.int32))
+    tris = {int(k): tri_loops[tri_mat == k].astype(np.uint32) for k in np.unique(tri_mat)}
+    return {
+        "pos": pos.astype(np.float32),
+        "nor": nor.astype(np.float32),
+        "tan": tan.astype(np.float32),
+        "tris": tris,
+        "has_uv": has_uv,
+    }
+
+
+def _normalised(v: np.ndarray) -> np.ndarray:
+    length = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.where(length > 1e-20, v / np.maximum(length, 1e-20), 0.0)
+
+
+# ---------------------------------------------------------------------------
+# Material settings (engineer A's PropertyGroup, read defensively)
+# ---------------------------------------------------------------------------
+
+def _settings(material):
+    return getattr(material, "chebdiff", None) if material is not None else None
+
+
+def _setting(material, names, default):
+    props = _settings(material)
+    for name in names:
+        if props is not None and hasattr(props, name):
+            return getattr(props, name)
+    return default
+
+
+def _read_tables(material):
+    """``table_images.read_tables(material)`` of the add-on, or None."""
+    if material is None:
+        return None
+    try:
+        from . import table_images
+    except ImportError:
+        return None
+    reader = getattr(table_images, "read_tables", None)
+    if reader is None:
+        return None
+    try:
+        return reader(material)
+    except Exception as exc:  # broken tables must not break the viewport
+        _warn_once(("tables", material.name_full), f"chebdiff viewport: cannot read tables of {material.name_full}: {exc}")
+        return None
+
+
+def _light_objects(material, scene):
+    """The material's light objects, else every visible light of the scene."""
+    props = _settings(material)
+    found = []
+    if props is not None:
+        for name in ("lights", "light_objects"):
+            items = getattr(props, name, None)
+            if items is None:
+                continue
+            try:
+                for item in items:
+                    obj = getattr(item, "object", item)
+                    if getattr(obj, "type", None) == "LIGHT":
+                        found.append(obj)
+            except TypeError:
+                pass
+            break
+        count = getattr(props, "light_count", None)
+        if count is not None and found:
+            found = found[: max(int(count), 0)]
+    if not found:
+        found = [obj for obj in scene.objects if obj.type == "LIGHT" and obj.visible_get()]
+    return found
+
+
+def light_terms(lights) -> tuple[np.ndarray, np.ndarray]:
+    """(vectors, colours), each (MAX_LIGHTS, 4) float32, for the shader.
+
+    Vector: point, spot and area lights → (world position, 1); sun → (unit direction
+    toward the sun, 0). Colour: light colour × strength (W for point/spot/area, W/m²
+    for sun), as in the material; no distance fall-off.
+    """
+    vectors = np.zeros((MAX_LIGHTS, 4), dtype=np.float32)
+    colours = np.zeros((MAX_LIGHTS, 4), dtype=np.float32)
+    terms = []
+    for obj in lights:
+        light = obj.data
+        m = np.array(obj.matrix_world, dtype=np.float64).reshape(4, 4)
+        if light.type == "SUN":
+            d = m[:3, 2]
+            n = np.linalg.norm(d)
+            vec = (*(d / n if n > 0 else (0.0, 0.0, 1.0)), 0.0)
+        else:
+            vec = (*m[:3, 3], 1.0)
+        colour = np.array(light.color, dtype=np.float64) * float(light.energy)
+        terms.append((float(np.abs(colour).sum()), vec, colour))
+    terms.sort(key=lambda t: -t[0])
+    for i, (_, vec, colour) in enumerate(terms[:MAX_LIGHTS]):
+        vectors[i] = vec
+        colours[i, :3] = colour
+    return vectors, colours
+
+
+# ---------------------------------------------------------------------------
+# GPU state (only ever touched from the draw callback)
+# ---------------------------------------------------------------------------
+
+class _State:
+    def __init__(self):
+        self.draw_handle = None
+        self.shader = None
+        self.shader_failed = False
+        self.batches = {}   # object name → {"batch": {mat_index: GPUBatch}, "dirty": bool}
+        self.textures = {}  # material name → (GPUTexture, uniforms dict)
+        self.dirty_all = True
+        self.warned = set()
+
+    def free(self):
+        # GPU objects are freed by Python's reference counting once dropped.
+        self.shader = None
+        self.shader_failed = False
+        self.batches.clear()
+        self.textures.clear()
+        self.dirty_all = True
+
+
+_state = _State()
+
+
+def _warn_once(key, message):
+    if key not in _state.warned:
+        _state.warned.add(key)
+        print(message)
+
+
+def free_resources():
+    """Drop the shader, batches and textures (the preview rebuilds them lazily)."""
+    _state.free()
+
+
+def is_active() -> bool:
+    """True while the draw handler is installed (never in background mode)."""
+    return _state.draw_handle is not None
+
+
+def _shader():
+    if _state.shader is None and not _state.shader_failed:
+        import gpu
+
+        try:
+            info, _iface = create_info()
+            _state.shader = gpu.shader.create_from_info(info)
+        except Exception as exc:
+            _state.shader_failed = True
+            _warn_once("shader", f"chebdiff viewport: shader compilation failed: {exc}")
+    return _state.shader
+
+
+def _texture(material):
+    key = material.name_full
+    cached = _state.textures.get(key)
+    if cached is not None:
+        return cached
+    tables = _read_tables(material)
+    if tables is None:
+        _state.textures[key] = None
+        return None
+    import gpu
+
+    layers = table_layers(tables)
+    count, height, width, _ = layers.shape
+    buffer = gpu.types.Buffer("FLOAT", layers.size, layers.ravel())
+    texture = gpu.types.GPUTexture((width, height), layers=count, format="RGBA32F", data=buffer)
+    L = _setting(material, ("table_count", "L", "terms"), None)
+    uniforms = table_uniforms(tables, L if isinstance(L, int) and L > 0 else None)
+    _state.textures[key] = (texture, uniforms)
+    return _state.textures[key]
+
+
+def _object_batches(obj, depsgraph, shader):
+    from gpu_extras.batch import batch_for_shader
+
+    key = obj.name_full
+    entry = _state.batches.get(key)
+    if entry is not None and not entry["dirty"] and not _state.dirty_all:
+        return entry["batch"]
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        uv_map = None
+        for slot in obj.material_slots:
+            uv_map = _setting(slot.material, ("uv_map",), None) or uv_map
+        data = mesh_arrays(mesh, evaluated.matrix_world, uv_map)
+    finally:
+        evaluated.to_mesh_clear()
+    content = {"pos": data["pos"], "nor": data["nor"], "tan": data["tan"]}
+    batches = {k: batch_for_shader(shader, "TRIS", content, indices=tris) for k, tris in data["tris"].items()
+               if len(tris)}
+    _state.batches[key] = {"batch": batches, "dirty": False}
+    return batches
+
+
+def _diffraction_materials(obj):
+    """(material_index, material, texture entry) for the object's Diffraction Skin slots."""
+    out = []
+    for index, slot in enumerate(obj.material_slots):
+        material = slot.material
+        if material is None or _settings(material) is None:
+            continue
+        entry = _texture(material)
+        if entry is not None:
+            out.append((index, material, entry))
+    return out
+
+
+def _draw():
+    if bpy is None:
+        return
+    context = bpy.context
+    scene = getattr(context, "scene", None)
+    settings = getattr(scene, "chebdiff", None) if scene is not None else None
+    if settings is None or not getattr(settings, "viewport_preview", False):
+        if _state.shader is not None or _state.batches or _state.textures:
+            free_resources()
+        return
+    try:
+        _draw_preview(context, scene)
+    except Exception as exc:  # never let a draw callback raise into Blender's UI loop
+        _warn_once(("draw", type(exc).__name__, str(exc)), f"chebdiff viewport: {type(exc).__name__}: {exc}")
+
+
+def _draw_preview(context, scene):
+    import gpu
+
+    region_data = context.region_data
+    if region_data is None:
+        return
+    shader = _shader()
+    if shader is None:
+        return
+    depsgraph = context.evaluated_depsgraph_get()
+    view_projection = region_data.perspective_matrix
+    view_inverse = region_data.view_matrix.inverted()
+    if region_data.is_perspective:
+        view = (*view_inverse.translation, 1.0)
+    else:
+        view = (*view_inverse.col[2][:3], 0.0)
+    seen = set()
+    work = []
+    for obj in context.visible_objects:
+        if obj.type != "MESH":
+            continue
+        materials = _diffraction_materials(obj)
+        if not materials:
+            continue
+        seen.add(obj.name_full)
+        work.append((obj, materials))
+    for stale in set(_state.batches) - seen:
+        del _state.batches[stale]
+    if not work:
+        return
+    gpu.state.depth_test_set("LESS_EQUAL")
+    gpu.state.depth_mask_set(False)
+    gpu.state.blend_set("ADDITIVE")
+    try:
+        shader.bind()
+        shader.uniform_float("chebdiff_view_projection", view_projection)
+        shader.uniform_float("chebdiff_view", view)
+        shader.uniform_float("chebdiff_xyz_to_rgb", matrix_columns(_working_matrix(scene)))
+        for obj, materials in work:
+            batches = _object_batches(obj, depsgraph, shader)
+            for index, material, (texture, uniforms) in materials:
+                batch = batches.get(index)
+                if batch is None:
+                    continue
+                for name, value in uniforms.items():
+                    (shader.uniform_int if isinstance(value, int) else shader.uniform_float)(name, value)
+                shader.uniform_float("chebdiff_f0", float(_setting(material, ("f0",), 0.04)))
+                shader.uniform_float("chebdiff_gain", float(_setting(material, ("gain",), 1.0)))
+                angle = float(_setting(material, ("orientation", "orientation_angle", "angle"), 0.0))
+                shader.uniform_float("chebdiff_angle", angle)
+                vectors, colours = light_terms(_light_objects(material, scene))
+                count = int(np.count_nonzero(np.abs(colours).sum(axis=1)))
+                shader.uniform_int("chebdiff_light_count", count)
+                shader.uniform_vector_float(shader.uniform_from_name("chebdiff_light_vector"),
+                                            gpu.types.Buffer("FLOAT", vectors.size, vectors.ravel()), 4, MAX_LIGHTS)
+                shader.uniform_vector_float(shader.uniform_from_name("chebdiff_light_colour"),
+                                            gpu.types.Buffer("FLOAT", colours.size, colours.ravel()), 4, MAX_LIGHTS)
+                shader.uniform_sampler("chebdiff_tables", texture)
+                batch.draw(shader)
+        _state.dirty_all = False
+    finally:
+        gpu.state.blend_set("NONE")
+        gpu.state.depth_mask_set(True)
+        gpu.state.depth_test_set("NONE")
+
+
+def _working_matrix(scene):
+    """XYZ → working space; the add-on may offer ``table_images.xyz_to_working(scene)``."""
+    try:
+        from . import table_images
+
+        fn = getattr(table_images, "xyz_to_working", None)
+        if fn is not None:
+            m = np.asarray(fn(scene), dtype=np.float64)
+            if m.shape == (3, 3) and np.all(np.isfinite(m)):
+                return m
+    except Exception:
+        pass
+    return XYZ_TO_REC709
+
+
+# ---------------------------------------------------------------------------
+# Handlers
+# ---------------------------------------------------------------------------
+
+def _persistent(fn):
+    return bpy.app.handlers.persistent(fn) if bpy is not None else fn
+
+
+@_persistent
+def _on_depsgraph_update(scene, depsgraph):
+    if not (_state.batches or _state.textures):
+        return
+    for update in depsgraph.updates:
+        data = update.id
+        if isinstance(data, bpy.types.Object):
+            entry = _state.batches.get(data.original.name_full if data.original else data.name_full)
+            if entry is not None and (update.is_updated_geometry or update.is_updated_transform):
+                entry["dirty"] = True
+        elif isinstance(data, bpy.types.Mesh):
+            _state.dirty_all = True
+        elif isinstance(data, bpy.types.Material):
+            _state.textures.pop(data.original.name_full if data.original else data.name_full, None)
+            _state.dirty_all = True  # UV map or slots may have changed
+        elif isinstance(data, bpy.types.Image):
+            _state.textures.clear()
+    _tag_redraw()
+
+
+@_persistent
+def _on_load_pre(*_args):
+    free_resources()
+
+
+def _tag_redraw():
+    wm = getattr(bpy.context, "window_manager", None)
+    if wm is None:
+        return
+    for window in wm.windows:
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
+
+
+def register():
+    """Install the draw handler and the depsgraph/load handlers (nothing in background)."""
+    if bpy is None or bpy.app.background or _state.draw_handle is not None:
+        return
+    _state.draw_handle = bpy.types.SpaceView3D.draw_handler_add(_draw, (), "WINDOW", "POST_VIEW")
+    if _on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.append(_on_depsgraph_update)
+    if _on_load_pre not in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.append(_on_load_pre)
+
+
+def unregister():
+    """Remove every handler this module installed and free the GPU resources."""
+    if bpy is None:
+        return
+    if _state.draw_handle is not None:
+        try:
+            bpy.types.SpaceView3D.draw_handler_remove(_state.draw_handle, "WINDOW")
+        except (ValueError, RuntimeError):
+            pass
+        _state.draw_handle = None
+    for handlers, fn in ((bpy.app.handlers.depsgraph_update_post, _on_depsgraph_update),
+                         (bpy.app.handlers.load_pre, _on_load_pre)):
+        while fn in handlers:
+            handlers.remove(fn)
+    free_resources()
