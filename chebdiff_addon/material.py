@@ -491,6 +491,7 @@ def compile_script_node(node) -> None:
 
 
 def _osl_node(b: Builder, text, stage: int, inputs: dict, name: str):
+    ensure_osl_path()  # before assigning the script: its RNA update asks Cycles to compile it
     node = b.tree.nodes.new("ShaderNodeScript")
     node.name = name
     node.label = f"chebdiff OSL stage {stage}"
