@@ -53,14 +53,32 @@ def bake_taylor(
     cancelled: Callable[[], bool] | None = None,
 ) -> Tables:
     """Bake Method B tables B̂_0…B̂_{L−1} for a :class:`HeightField`, in float64."""
-    order = taylor_order(L)
+    return bake_taylor_set(field, [L], grid, illuminant, sigma_s_um, progress, cancelled)[L]
+
+
+def bake_taylor_set(
+    field,
+    Ls,
+    grid: TexelGrid = TexelGrid(),
+    illuminant: str = "E",
+    sigma_s_um: float | None = None,
+    progress: Callable[[float, str], None] | None = None,
+    cancelled: Callable[[], bool] | None = None,
+) -> dict[int, Tables]:
+    """Method B tables for several L in one pass: {L: Tables}.
+
+    The windowed spectra Â_n and the sums D_p are shared: raising the order from
+    N − 1 to N adds the products Â_N conj(Â_m), m ≤ N, to D, and every requested
+    L = 2N + 1 takes a snapshot of D at its own N.
+    """
+    orders = {L: taylor_order(L) for L in sorted(set(Ls))}
+    top = max(orders.values())
     sigma = default_sigma_s_um(field.size_um) if sigma_s_um is None else sigma_s_um
-    heights = field.centred()
     weights = spectral_weights(illuminant)
-    spectra = height_power_spectra(heights, order)
+    spectra = height_power_spectra(field.centred(), top)
     g = grid.samples()
-    n = np.arange(order + 1)
-    tables = np.zeros((L, grid.size, grid.size, 3))
+    n = np.arange(top + 1)
+    acc = {L: np.zeros((3, L, grid.size, grid.size)) for L in orders}
     for l, lam in enumerate(weights.wavelengths_um):
         if cancelled is not None and cancelled():
             raise BakeCancelled()
@@ -68,30 +86,26 @@ def bake_taylor(
         # Â_n = i^n (2k)^n A_n, so that (2k)^p D_p = Re Σ_{n+m=p} Â_n conj(Â_m).
         factor = (1j) ** n * (2.0 * (2.0 * math.pi / lam)) ** n
         scaled = window.apply(spectra) * factor[:, None, None]
-        d_hat = _autoconvolution_real(scaled)
-        tables += d_hat[..., None] * weights.weights[l]
+        re, im = np.ascontiguousarray(scaled.real), np.ascontiguousarray(scaled.imag)
+        del scaled
+        d_hat = np.zeros((2 * top + 1, grid.size, grid.size))
+        for order in range(top + 1):
+            cross = re[order] * re[: order + 1] + im[order] * im[: order + 1]  # Re Â_N conj(Â_m)
+            cross[:order] *= 2.0  # (N, m) and (m, N)
+            d_hat[order : 2 * order + 1] += cross
+            for L, wanted in orders.items():
+                if wanted == order:
+                    for c in range(3):
+                        acc[L][c] += weights.weights[l, c] * d_hat[:L]
         if progress is not None:
             progress((l + 1) / weights.count, f"wavelength {lam * 1e3:.0f} nm")
-    meta = provenance(field, sigma, illuminant, weights)
-    meta.update(taylor_order=order, digits_lost=digits_lost(tables))
-    return Tables.from_coefficients("taylor", tables, grid, "paper", None, meta)
-
-
-def _autoconvolution_real(a: np.ndarray, rows_per_chunk: int = 64) -> np.ndarray:
-    """Re Σ_{n+m=p} a_n conj(a_m) for p = 0…2N along axis 0, by FFT along n.
-
-    The FFT's round-off is relative to the largest term; since the runtime basis
-    (w/2)^p is at most 1 in size, that is also the round-off of the evaluated sum.
-    """
-    order = a.shape[0] - 1
-    size = scipy.fft.next_fast_len(2 * order + 1)
-    out = np.empty((2 * order + 1,) + a.shape[1:])
-    for lo in range(0, a.shape[1], rows_per_chunk):
-        rows = slice(lo, lo + rows_per_chunk)
-        fa = scipy.fft.fft(a[:, rows], n=size, axis=0, workers=-1)
-        fc = scipy.fft.fft(np.conj(a[:, rows]), n=size, axis=0, workers=-1)
-        out[:, rows] = scipy.fft.ifft(fa * fc, axis=0, workers=-1)[: 2 * order + 1].real
-    return out
+    result = {}
+    for L, order in orders.items():
+        tables_hat = np.moveaxis(acc[L], 0, -1)
+        meta = provenance(field, sigma, illuminant, weights)
+        meta.update(taylor_order=order, digits_lost=digits_lost(tables_hat))
+        result[L] = Tables.from_coefficients("taylor", tables_hat, grid, "paper", None, meta)
+    return result
 
 
 def digits_lost(tables_hat: np.ndarray) -> float:

@@ -1,0 +1,152 @@
+"""Method M and Method B tables against Method BR; the bake engine against the reference."""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from precompute import heightfield as hf
+from precompute.chebyshev import (
+    bake_chebyshev,
+    chebyshev_nodes,
+    coefficients_from_nodes,
+    evaluate_series,
+    node_count,
+    phase_bandwidth,
+)
+from precompute.geometry import lookup_coordinates, normal_incidence_view_grid, shading_factor
+from precompute.gridspectrum import BakeCancelled, grid_spectrum_sq
+from precompute.reference import spectrum_sq
+from precompute.spectra import spectral_weights
+from precompute.taylor import bake_taylor, bake_taylor_set
+from precompute.texgrid import TexelGrid
+
+
+def snapped_slice_error(tables, field, size=96, L=None):
+    """|ΔXYZ| / p99.5(Y) on the normal-incidence slice with (u, v) snapped to texel centres.
+
+    Snapping removes the (u, v) interpolation, leaving the w-approximation error.
+    """
+    return snapped_slice_errors(tables, field, size, [L])[L]
+
+
+def snapped_slice_errors(tables, field, size, Ls):
+    """:func:`snapped_slice_error` for several L, sharing one reference evaluation."""
+    wi, wv, inside = normal_incidence_view_grid(size)
+    wi, wv = wi[inside], wv[inside]
+    u, v, w = lookup_coordinates(wi, wv)
+    g = tables.grid.samples()
+
+    def snap(a):
+        k = np.round(tables.grid.texture_coordinate(a) * tables.grid.size - 0.5).astype(int)
+        return g[np.clip(k, 0, tables.grid.size - 1)]
+
+    us, vs = snap(u), snap(v)
+    factor = shading_factor(wi, wv)[:, None]
+    sw = spectral_weights(tables.meta["illuminant"])
+    ref = factor * (spectrum_sq(field.heights_um, field.pixel_size_um, us, vs, w, sw.wavelengths_um) @ sw.weights)
+    scale = np.percentile(ref[:, 1], 99.5)
+    return {
+        L: np.linalg.norm(factor * np.maximum(tables.series(us, vs, w, L), 0.0) - ref, axis=-1) / scale for L in Ls
+    }
+
+
+@pytest.fixture(scope="module")
+def sunbeam(sunbeam_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", hf.HeightFieldWarning)
+        return hf.load_heightfield(sunbeam_path, pixel_size_um=0.1, height_um=0.44)
+
+
+@pytest.fixture(scope="module")
+def sunbeam_tables(sunbeam):
+    return bake_chebyshev(sunbeam, max_L=8)
+
+
+def test_chebyshev_transform_round_trip():
+    x = chebyshev_nodes(12)
+    coeffs = np.array([0.5, -0.2, 0.1, 0.03, 0.0, 0.001])
+    values = evaluate_series(coeffs, x)
+    got = coefficients_from_nodes(values)
+    assert np.allclose(got[:6], coeffs, atol=1e-15) and np.allclose(got[6:], 0, atol=1e-15)
+    assert np.allclose(values, np.polynomial.chebyshev.chebval(x, coeffs), atol=1e-15)
+
+
+def test_node_count_grows_with_phase():
+    counts = [node_count(phase_bandwidth(dh, 0.38), 8, 1e-6) for dh in (0.05, 0.44, 2.0, 6.0)]
+    assert counts == sorted(counts) and counts[0] >= 9 and counts[-1] > 50
+
+
+def test_grid_engine_matches_reference(sunbeam):
+    rng = np.random.default_rng(3)
+    g = TexelGrid(60).samples()
+    h = sunbeam.centred()
+    kappas = np.array([-2.0, -1.1, -0.3]) / 0.52
+    s2 = np.concatenate([s for _, s in grid_spectrum_sq(h, 0.1, g, g, 0.52, kappas, 2.5)])
+    j, i = rng.integers(0, len(g), (2, 40))
+    for k, kappa in enumerate(kappas):
+        ref = spectrum_sq(h, 0.1, g[i], g[j], np.full(40, kappa * 0.52), np.array([0.52]), 2.5)[:, 0]
+        assert np.abs(s2[k, j, i] - ref).max() <= 1e-6 * ref.max()
+
+
+def test_method_m_sunbeam_two_tables_within_three_percent(sunbeam, sunbeam_tables):
+    err = snapped_slice_error(sunbeam_tables, sunbeam, L=2)
+    assert np.percentile(err, 95) <= 0.03
+
+
+def test_method_m_error_falls_as_L_grows(sunbeam, sunbeam_tables):
+    errors = snapped_slice_errors(sunbeam_tables, sunbeam, 64, range(1, 9))
+    p95 = [np.percentile(errors[L], 95) for L in range(1, 9)]
+    assert all(b < a for a, b in zip(p95, p95[1:]))
+    assert p95[-1] < 1e-4
+    bound = sunbeam_tables.meta["truncation_error_by_L"]
+    assert all(b <= a for a, b in zip(bound, bound[1:]))
+
+
+def test_method_m_samples_converge(sunbeam_tables):
+    assert sunbeam_tables.meta["sample_error"] <= 1e-6
+    assert sunbeam_tables.meta["node_count"] >= 9
+
+
+def test_reachable_domain_matches_reference_at_least_as_well(sunbeam, sunbeam_tables):
+    reach = bake_chebyshev(sunbeam, max_L=3, grid=TexelGrid(100), domain="reachable")
+    paper = bake_chebyshev(sunbeam, max_L=3, grid=TexelGrid(100))
+    assert reach.w_range is not None and reach.w_range.shape == (201, 201, 2)
+    e_reach = np.percentile(snapped_slice_error(reach, sunbeam, size=64), 95)
+    e_paper = np.percentile(snapped_slice_error(paper, sunbeam, size=64), 95)
+    assert e_reach <= e_paper * 1.05
+
+
+def test_method_b_equals_reference_for_small_heights():
+    field = hf.random_field(64, 0.1, correlation_length_um=0.4, rms_height_um=0.002, seed=2)
+    tables = bake_taylor(field, L=3, grid=TexelGrid(40))
+    err = snapped_slice_error(tables, field, size=48)
+    assert np.percentile(err, 95) < 2e-3
+
+
+def test_method_b_approaches_reference_as_L_grows(sunbeam):
+    tables = bake_taylor_set(sunbeam, [3, 9, 17, 25], grid=TexelGrid(40))
+    p95 = [np.percentile(snapped_slice_error(tables[L], sunbeam, size=48), 95) for L in (3, 9, 17, 25)]
+    assert all(b < a for a, b in zip(p95, p95[1:]))
+    assert p95[-1] < 1e-3
+    # A set bake equals the single bake of the same L.
+    single = bake_taylor(sunbeam, L=9, grid=TexelGrid(40))
+    assert np.allclose(single.coefficients(), tables[9].coefficients(), rtol=1e-12, atol=1e-300)
+
+
+def test_bake_cancel_raises_and_returns_nothing(sunbeam):
+    calls = []
+
+    def cancelled():
+        calls.append(1)
+        return len(calls) > 3
+
+    with pytest.raises(BakeCancelled):
+        bake_chebyshev(sunbeam, max_L=2, grid=TexelGrid(20), cancelled=cancelled)
+
+
+def test_progress_reaches_one(sunbeam):
+    seen = []
+    bake_chebyshev(sunbeam, max_L=2, grid=TexelGrid(20), progress=lambda f, m: seen.append(f))
+    assert seen[-1] == pytest.approx(1.0) and all(b >= a for a, b in zip(seen, seen[1:]))
