@@ -1,0 +1,99 @@
+"""Table files: bit-exact round trips and clear refusals."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from precompute import heightfield as hf
+from precompute.chebyshev import bake_chebyshev
+from precompute.tablefile import FORMAT_VERSION, TableFileError, load_tables, save_tables
+from precompute.taylor import bake_taylor
+from precompute.texgrid import TexelGrid
+
+
+@pytest.fixture(scope="module")
+def field():
+    return hf.finger_nanostructure(64, 0.1, ridge_spacing_um=1.2, height_um=0.3, seed=4)
+
+
+@pytest.mark.parametrize("domain", ["paper", "reachable"])
+def test_chebyshev_round_trip_is_bit_exact(tmp_path, field, domain):
+    tables = bake_chebyshev(field, max_L=3, grid=TexelGrid(30), domain=domain)
+    path = save_tables(tables, tmp_path / "t.exr")
+    back = load_tables(path)
+    assert back.images.dtype == np.float32 and np.array_equal(back.images, tables.images)
+    assert np.array_equal(back.scales, tables.scales)
+    assert back.meta == tables.meta and back.method == "chebyshev" and back.domain == domain
+    assert (back.w_range is None) == (domain == "paper")
+    if back.w_range is not None:
+        assert np.array_equal(back.w_range, tables.w_range)
+    assert back.meta["heightfield_sha256"] == field.sha256()
+    for key in ("sigma_s_um", "patch_size_um", "pixel_size_um", "height_range_um", "illuminant", "wavelength_nm"):
+        assert key in back.meta
+    save_tables(back, tmp_path / "again.exr")
+    assert np.array_equal(load_tables(tmp_path / "again.exr").images, tables.images)
+
+
+def test_taylor_round_trip(tmp_path, field):
+    tables = bake_taylor(field, L=5, grid=TexelGrid(20))
+    back = load_tables(save_tables(tables, tmp_path / "b.exr"))
+    assert back.method == "taylor" and back.count == 5 and np.array_equal(back.images, tables.images)
+
+
+def test_file_shows_v_up(tmp_path, field):
+    """EXR rows are top-down: the first stored row is v = +2 (table row G−1)."""
+    import OpenEXR
+
+    tables = bake_chebyshev(field, max_L=1, grid=TexelGrid(10))
+    path = save_tables(tables, tmp_path / "t.exr")
+    pixels = OpenEXR.File(str(path), separate_channels=True).channels()["T00.Y"].pixels
+    assert np.array_equal(pixels[0], tables.images[0, -1, :, 1])
+
+
+def _rewrite_description(src, dst, change):
+    import OpenEXR
+
+    exr = OpenEXR.File(str(src), separate_channels=True)
+    header = dict(exr.header())
+    description = json.loads(header["chebdiff"])
+    change(description)
+    header["chebdiff"] = json.dumps(description)
+    channels = {name: ch.pixels for name, ch in exr.channels().items()}
+    OpenEXR.File(header, channels).write(str(dst))
+
+
+def test_newer_format_is_refused(tmp_path, field):
+    path = save_tables(bake_chebyshev(field, max_L=1, grid=TexelGrid(10)), tmp_path / "t.exr")
+    newer = tmp_path / "newer.exr"
+    _rewrite_description(path, newer, lambda d: d.update(format_version=FORMAT_VERSION + 1))
+    with pytest.raises(TableFileError, match=r"newer.exr.*version 2 is newer"):
+        load_tables(newer)
+
+
+def test_bad_files_are_refused(tmp_path, field):
+    with pytest.raises(TableFileError, match="missing.exr"):
+        load_tables(tmp_path / "missing.exr")
+    junk = tmp_path / "junk.exr"
+    junk.write_bytes(b"not an exr at all")
+    with pytest.raises(TableFileError, match="junk.exr"):
+        load_tables(junk)
+    path = save_tables(bake_chebyshev(field, max_L=2, grid=TexelGrid(10)), tmp_path / "t.exr")
+    truncated = tmp_path / "truncated.exr"
+    truncated.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(TableFileError, match="truncated.exr"):
+        load_tables(truncated)
+    fewer = tmp_path / "fewer.exr"
+    _rewrite_description(path, fewer, lambda d: d.update(L=3))
+    with pytest.raises(TableFileError, match="T02.X is missing"):
+        load_tables(fewer)
+
+
+def test_plain_exr_is_not_tables(tmp_path):
+    import OpenEXR
+
+    plain = tmp_path / "plain.exr"
+    OpenEXR.File({"type": OpenEXR.scanlineimage}, {"Y": np.zeros((4, 4), np.float32)}).write(str(plain))
+    with pytest.raises(TableFileError, match="not chebdiff tables"):
+        load_tables(plain)
