@@ -307,3 +307,44 @@ def test_colour_matrix_matches_colour_science(extension):
     assert np.abs(colour_module.xyz_to_working(xyz) - expected).max() < 1e-9
     aces = cs.XYZ_to_RGB(xyz, "ACEScg", illuminant=illuminant, chromatic_adaptation_transform="Bradford")
     assert np.abs(colour_module.xyz_to_working(xyz, "ACEScg") - aces).max() < 1e-9
+
+
+def test_screen_matches_specification(empty_scene, bpy_module, tables, tmp_path):
+    """Diffraction Screen: pixel = BRDF for ωv = P − patch, ωi = beam, in a rotated patch frame."""
+    bpy = bpy_module
+    pkg = empty_scene
+    scene = bpy.context.scene
+    build_scene(bpy, pkg, tables, "CYCLES", size=SIZE)  # render settings, world; the skin plane is hidden below
+    bpy.data.objects["Plane"].hide_render = True
+    skin = bpy.data.materials["Skin"]
+    record = pkg.chebdiff_addon.table_images.tables_record(skin)
+    images = pkg.chebdiff_addon.table_images.table_images(skin)
+    import importlib
+
+    screen_mod = importlib.import_module(pkg.__name__ + ".chebdiff_addon.screen")
+    patch, beam, screen, material = screen_mod.make_lab_setup(
+        scene, images, record, incidence_deg=15.0, screen_height=1.0, screen_size=3.0, gain=GAIN, L=L_USED)
+    patch.rotation_euler = (0.05, -0.1, 0.4)
+    camera = scene.camera
+    camera.data.type = "ORTHO"
+    camera.data.ortho_scale = 3.0
+    camera.location = (0.0, 0.0, 3.0)
+    camera.rotation_euler = (0.0, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    pixels = render_pixels(bpy, tmp_path / "screen.exr")
+
+    centres = ((np.arange(SIZE) + 0.5) / SIZE - 0.5) * 3.0
+    x, y = np.meshgrid(centres, centres)
+    points = np.stack([x, y, np.full_like(x, 1.0)], axis=-1)
+    rot = np.array(patch.matrix_world.to_3x3())  # columns: the patch axes in world space
+    wv = points - np.array(patch.matrix_world.translation)
+    wv /= np.linalg.norm(wv, axis=-1, keepdims=True)
+    wi_world = np.array(beam.matrix_world.to_3x3())[:, 2]
+    wv_local = wv.reshape(-1, 3) @ rot
+    wi_local = np.broadcast_to(wi_world @ rot, wv_local.shape)
+    xyz = tables.evaluate(wi_local, wv_local, L=L_USED, f0=0.04).reshape(points.shape)
+    expected = rec709(xyz) * GAIN
+    result = compare(pixels, expected)
+    print(f"screen: {result}")
+    assert result["peak"] > 0.05
+    assert result["ok"], result
