@@ -1,0 +1,85 @@
+"""A saved .blend renders the same on a Blender that has no chebdiff installed.
+
+The scene of ``test_material_render`` is built with the installed extension, rendered,
+saved; then a fresh Python process (``bpy`` with an empty ``BLENDER_USER_RESOURCES``:
+no extension, no add-on, auto-run of scripts off) opens the file and renders it again.
+The pixels must be identical: packed float images, the internal OSL text (with its
+compiled bytecode in the node) and non-scripted drivers carry everything. The child
+also moves the sun and checks that the drivers follow (they run without Python).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_material_render import bake_tables, build_scene, eevee_engine, read_exr, render_pixels  # noqa: E402
+
+pytestmark = pytest.mark.slow
+
+CHILD = r"""
+import json, sys
+import bpy
+path, out = sys.argv[1], sys.argv[2]
+bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
+import addon_utils
+enabled = [m for m in bpy.context.preferences.addons.keys() if "chebdiff" in m]
+scene = bpy.context.scene
+scene.render.filepath = out
+bpy.ops.render.render(write_still=True)
+material = bpy.data.materials["Skin"]
+sun = bpy.data.objects["Sun"]
+sun.rotation_euler = (0.25, 0.5, 0.75)
+sun.data.energy = 2.5
+bpy.context.view_layer.update()
+nodes = material.node_tree.nodes
+rotation = [nodes["Light 0 Rotation"].inputs[i].default_value for i in range(3)]
+energy = nodes["Light 0 Energy"].outputs[0].default_value
+print("CHILD_RESULT " + json.dumps({"enabled": enabled, "has_chebdiff_rna": hasattr(material, "chebdiff"),
+                                     "rotation": rotation, "energy": energy,
+                                     "autoexec": bpy.context.preferences.filepaths.use_scripts_auto_execute}))
+"""
+
+
+@pytest.fixture(scope="module")
+def tables(extension):
+    return bake_tables(extension)
+
+
+@pytest.mark.parametrize("case", ["cycles_osl", "cycles_nodes", "eevee"])
+def test_saved_file_renders_without_the_extension(case, empty_scene, bpy_module, tables, tmp_path):
+    bpy = bpy_module
+    engine = eevee_engine(bpy) if case == "eevee" else "CYCLES"
+    size = 16 if case == "eevee" else 32
+    build_scene(bpy, empty_scene, tables, engine, osl=(case == "cycles_osl"), size=size)
+    here = render_pixels(bpy, tmp_path / "here.exr")
+    blend = tmp_path / f"{case}.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
+    assert all(image.packed_file is not None for image in bpy.data.images if image.name.startswith("chebdiff."))
+
+    user = tempfile.mkdtemp(prefix="chebdiff-no-extension-")
+    env = dict(os.environ, BLENDER_USER_RESOURCES=user)
+    env.pop("PYTHONPATH", None)
+    script = tmp_path / "child.py"
+    script.write_text(CHILD)
+    there_path = tmp_path / "there.exr"
+    proc = subprocess.run([sys.executable, str(script), str(blend), str(there_path)], env=env, cwd=str(tmp_path),
+                          capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    line = next(l for l in proc.stdout.splitlines() if l.startswith("CHILD_RESULT "))
+    child = json.loads(line[len("CHILD_RESULT "):])
+    assert child["enabled"] == [] and not child["has_chebdiff_rna"], child
+    assert not child["autoexec"], child
+    assert np.allclose(child["rotation"], [0.25, 0.5, 0.75], atol=1e-5), child
+    assert abs(child["energy"] - 2.5) < 1e-6, child
+    there = read_exr(there_path)
+    print(f"{case}: peak {np.abs(here).max():.4f}, max |here − there| {np.abs(here - there).max():.3g}")
+    assert np.abs(here).max() > 0.05
+    assert np.array_equal(here, there), float(np.abs(here - there).max())
