@@ -34,6 +34,7 @@ The pure-data helpers (:func:`table_layers`, :func:`table_uniforms`,
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -125,7 +126,8 @@ FRAGMENT_MAIN = """
 void main()
 {
   vec3 T, B, N;
-  chebdiff_frame(chebdiff_N, chebdiff_T, chebdiff_angle, T, B, N);
+  /* B = N × T whatever the bitangent sign, as material.py's light frame does. */
+  chebdiff_frame(chebdiff_N, vec4(chebdiff_T.xyz, 1.0), chebdiff_angle, T, B, N);
   vec3 to_view = chebdiff_view.w > 0.5 ? chebdiff_view.xyz - chebdiff_P : chebdiff_view.xyz;
   vec3 wv = chebdiff_local(chebdiff_safe_normalize(to_view), T, B, N);
   vec3 rgb = vec3(0.0);
@@ -135,8 +137,11 @@ void main()
     }
     vec4 light = chebdiff_light_vector[i];
     vec3 to_light = light.w > 0.5 ? light.xyz - chebdiff_P : light.xyz;
+    /* irradiance: sun E = strength; point, spot, area E = power / (4π d²) */
+    float falloff = light.w > 0.5 ? 1.0 / (12.566370614359172 * max(dot(to_light, to_light), 1e-12)) : 1.0;
     vec3 wi = chebdiff_local(chebdiff_safe_normalize(to_light), T, B, N);
-    rgb += chebdiff_light_colour[i].rgb * chebdiff_to_working(chebdiff_xyz_to_rgb, chebdiff_xyz(wi, wv));
+    vec3 rgb_i = chebdiff_to_working(chebdiff_xyz_to_rgb, falloff * chebdiff_xyz(wi, wv));
+    rgb += chebdiff_light_colour[i].rgb * rgb_i;
   }
   rgb = clamp(chebdiff_gain * rgb, vec3(0.0), vec3(CHEBDIFF_MAX_VALUE));
   chebdiff_colour = vec4(rgb, 1.0);
@@ -149,41 +154,110 @@ def fragment_source(functions: str | None = None) -> str:
     return (functions_source() if functions is None else functions) + FRAGMENT_MAIN
 
 
+#: The viewport shader's resources, in GPUShaderCreateInfo terms. :func:`create_info`
+#: turns them into Blender's create info; the test harness turns the same lists into
+#: plain GLSL declarations to compile and run this exact shader on moderngl.
+#: Push constants are kept under Vulkan's guaranteed 128 bytes (here 80); everything
+#: else travels in one std140 uniform buffer, ``chebdiff_params`` (:func:`pack_params`),
+#: whose fields the functions file reaches through the macros below.
+PUSH_CONSTANTS = (
+    ("MAT4", "chebdiff_view_projection", 0),
+    ("VEC4", "chebdiff_view", 0),  # camera position (w = 1) or direction toward the viewer (w = 0)
+)
+TYPEDEF = """
+struct ChebdiffParams {
+  vec4 light_vector[CHEBDIFF_MAX_LIGHTS]; /* xyz position (w = 1) or direction toward a sun (w = 0) */
+  vec4 light_colour[CHEBDIFF_MAX_LIGHTS]; /* rgb = colour × power (point) or × strength (sun) */
+  vec4 xyz_to_rgb[3];                     /* the columns of the XYZ → working-space matrix */
+  ivec4 tables;                           /* L, method, domain, N */
+  vec4 grid;                              /* exponent p, extent E, F0, gain (RU) */
+  ivec4 lights;                           /* light count, 0, 0, 0 */
+  vec4 misc;                              /* orientation angle (radians), 0, 0, 0 */
+};
+"""
+UNIFORM_BUFS = ((0, "ChebdiffParams", "chebdiff_params"),)
+#: std140 size of ChebdiffParams in 4-byte words.
+PARAMS_WORDS = 4 * (2 * MAX_LIGHTS + 3 + 4)
+DEFINES = (
+    ("CHEBDIFF_MAX_LIGHTS", str(MAX_LIGHTS)),
+    ("CHEBDIFF_DEPTH_BIAS", repr(float(DEPTH_BIAS))),
+    ("chebdiff_count", "chebdiff_params.tables.x"),
+    ("chebdiff_method", "chebdiff_params.tables.y"),
+    ("chebdiff_domain", "chebdiff_params.tables.z"),
+    ("chebdiff_grid_n", "chebdiff_params.tables.w"),
+    ("chebdiff_grid_exponent", "chebdiff_params.grid.x"),
+    ("chebdiff_grid_extent", "chebdiff_params.grid.y"),
+    ("chebdiff_f0", "chebdiff_params.grid.z"),
+    ("chebdiff_gain", "chebdiff_params.grid.w"),
+    ("chebdiff_light_count", "chebdiff_params.lights.x"),
+    ("chebdiff_angle", "chebdiff_params.misc.x"),
+    ("chebdiff_light_vector", "chebdiff_params.light_vector"),
+    ("chebdiff_light_colour", "chebdiff_params.light_colour"),
+    ("chebdiff_xyz_to_rgb", "mat3(chebdiff_params.xyz_to_rgb[0].xyz, chebdiff_params.xyz_to_rgb[1].xyz, "
+                            "chebdiff_params.xyz_to_rgb[2].xyz)"),
+)
+SAMPLERS = ((0, "FLOAT_2D_ARRAY", "chebdiff_tables"),)
+VERTEX_INPUTS = ((0, "VEC3", "pos"), (1, "VEC3", "nor"), (2, "VEC4", "tan"))
+INTERFACE = ("chebdiff_viewport_iface", (("smooth", "VEC3", "chebdiff_P"), ("smooth", "VEC3", "chebdiff_N"),
+                                         ("smooth", "VEC4", "chebdiff_T")))
+FRAGMENT_OUTPUTS = ((0, "VEC4", "chebdiff_colour"),)
+
+
+def pack_params(tables_uniforms: dict, f0: float, gain: float, angle: float,
+                light_vectors: np.ndarray, light_colours: np.ndarray, light_count: int,
+                matrix=XYZ_TO_REC709) -> np.ndarray:
+    """The ``ChebdiffParams`` uniform buffer (std140) as float32 words (ints bit-cast)."""
+    words = np.zeros(PARAMS_WORDS, dtype=np.float32)
+    ints = words.view(np.int32)
+    k = 0
+    words[k:k + 4 * MAX_LIGHTS] = np.asarray(light_vectors, np.float32).reshape(-1)[:4 * MAX_LIGHTS]
+    k += 4 * MAX_LIGHTS
+    words[k:k + 4 * MAX_LIGHTS] = np.asarray(light_colours, np.float32).reshape(-1)[:4 * MAX_LIGHTS]
+    k += 4 * MAX_LIGHTS
+    columns = np.zeros((3, 4), np.float32)
+    columns[:, :3] = np.asarray(matrix, dtype=np.float64).T  # column j = M[:, j]
+    words[k:k + 12] = columns.ravel()
+    k += 12
+    u = tables_uniforms
+    ints[k:k + 4] = (u["chebdiff_count"], u["chebdiff_method"], u["chebdiff_domain"], u["chebdiff_grid_n"])
+    k += 4
+    words[k:k + 4] = (u["chebdiff_grid_exponent"], u["chebdiff_grid_extent"], f0, gain)
+    k += 4
+    ints[k] = int(light_count)
+    k += 4
+    words[k] = angle
+    return words
+
+
 def create_info():
-    """GPUShaderCreateInfo of the viewport shader (no compilation: safe in background)."""
+    """(GPUShaderCreateInfo, GPUStageInterfaceInfo) of the viewport shader.
+
+    Building it compiles nothing (safe in background mode); keep the interface object
+    alive until ``gpu.shader.create_from_info`` has run.
+    """
     import gpu
 
     info = gpu.types.GPUShaderCreateInfo()
-    info.define("CHEBDIFF_MAX_LIGHTS", str(MAX_LIGHTS))
-    info.define("CHEBDIFF_DEPTH_BIAS", repr(float(DEPTH_BIAS)))
-    info.push_constant("MAT4", "chebdiff_view_projection")
-    info.push_constant("VEC4", "chebdiff_view")
-    info.push_constant("MAT3", "chebdiff_xyz_to_rgb")
-    info.push_constant("INT", "chebdiff_count")
-    info.push_constant("INT", "chebdiff_method")
-    info.push_constant("INT", "chebdiff_domain")
-    info.push_constant("INT", "chebdiff_grid_n")
-    info.push_constant("FLOAT", "chebdiff_grid_exponent")
-    info.push_constant("FLOAT", "chebdiff_grid_extent")
-    info.push_constant("FLOAT", "chebdiff_f0")
-    info.push_constant("FLOAT", "chebdiff_gain")
-    info.push_constant("FLOAT", "chebdiff_angle")
-    info.push_constant("INT", "chebdiff_light_count")
-    info.push_constant("VEC4", "chebdiff_light_vector", MAX_LIGHTS)
-    info.push_constant("VEC4", "chebdiff_light_colour", MAX_LIGHTS)
-    info.sampler(0, "FLOAT_2D_ARRAY", "chebdiff_tables")
-    iface = gpu.types.GPUStageInterfaceInfo("chebdiff_viewport_iface")
-    iface.smooth("VEC3", "chebdiff_P")
-    iface.smooth("VEC3", "chebdiff_N")
-    iface.smooth("VEC4", "chebdiff_T")
-    info.vertex_in(0, "VEC3", "pos")
-    info.vertex_in(1, "VEC3", "nor")
-    info.vertex_in(2, "VEC4", "tan")
+    for name, value in DEFINES:
+        info.define(name, value)
+    info.typedef_source(TYPEDEF)
+    for slot, type_name, name in UNIFORM_BUFS:
+        info.uniform_buf(slot, type_name, name)
+    for kind, name, size in PUSH_CONSTANTS:
+        info.push_constant(kind, name, size)
+    for slot, kind, name in SAMPLERS:
+        info.sampler(slot, kind, name)
+    iface = gpu.types.GPUStageInterfaceInfo(INTERFACE[0])
+    for qualifier, kind, name in INTERFACE[1]:
+        getattr(iface, qualifier)(kind, name)
+    for slot, kind, name in VERTEX_INPUTS:
+        info.vertex_in(slot, kind, name)
     info.vertex_out(iface)
-    info.fragment_out(0, "VEC4", "chebdiff_colour")
+    for slot, kind, name in FRAGMENT_OUTPUTS:
+        info.fragment_out(slot, kind, name)
     info.vertex_source(VERTEX_MAIN)
     info.fragment_source(fragment_source())
-    return info, iface  # the caller keeps iface alive until the shader is compiled
+    return info, iface
 
 
 # ---------------------------------------------------------------------------
@@ -295,31 +369,35 @@ def _normalised(v: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------
-# Material settings (engineer A's PropertyGroup, read defensively)
+# Material settings (``material.chebdiff`` of properties.py; conventions of material.py)
 # ---------------------------------------------------------------------------
 
 def _settings(material):
     return getattr(material, "chebdiff", None) if material is not None else None
 
 
-def _setting(material, names, default):
+def _setting(material, name, default):
     props = _settings(material)
-    for name in names:
-        if props is not None and hasattr(props, name):
-            return getattr(props, name)
-    return default
+    return getattr(props, name, default) if props is not None else default
+
+
+def _sibling(name):
+    """An add-on module (``table_images``, ``material``, ``colour``) or None."""
+    if not __package__:
+        return None
+    import importlib
+
+    try:
+        return importlib.import_module(f".{name}", __package__)
+    except ImportError:
+        return None
 
 
 def _read_tables(material):
     """``table_images.read_tables(material)`` of the add-on, or None."""
-    if material is None:
-        return None
-    try:
-        from . import table_images
-    except ImportError:
-        return None
-    reader = getattr(table_images, "read_tables", None)
-    if reader is None:
+    module = _sibling("table_images")
+    reader = getattr(module, "read_tables", None)
+    if material is None or reader is None:
         return None
     try:
         return reader(material)
@@ -328,57 +406,61 @@ def _read_tables(material):
         return None
 
 
-def _light_objects(material, scene):
-    """The material's light objects, else every visible light of the scene."""
+def material_shading(material, scene) -> dict:
+    """Gain (RU), F0, orientation (radians), L request and lights, as the material uses them."""
     props = _settings(material)
-    found = []
-    if props is not None:
-        for name in ("lights", "light_objects"):
-            items = getattr(props, name, None)
-            if items is None:
-                continue
-            try:
-                for item in items:
-                    obj = getattr(item, "object", item)
-                    if getattr(obj, "type", None) == "LIGHT":
-                        found.append(obj)
-            except TypeError:
-                pass
-            break
-        count = getattr(props, "light_count", None)
-        if count is not None and found:
-            found = found[: max(int(count), 0)]
-    if not found:
-        found = [obj for obj in scene.objects if obj.type == "LIGHT" and obj.visible_get()]
-    return found
+    builder = _sibling("material")
+    if builder is not None and hasattr(builder, "light_list"):
+        lights = builder.light_list(props, scene)
+    else:
+        count = int(_setting(material, "light_count", 1) or 1)
+        lights = [getattr(props, f"light_{k}", None) for k in range(1, count + 1)] if props is not None else []
+        if not any(lights):
+            lights = sorted((o for o in scene.objects if o.type == "LIGHT"), key=lambda o: o.name)[:count]
+    if builder is not None and hasattr(builder, "orientation"):
+        angle = float(builder.orientation(props))
+    else:
+        angle = math.radians(float(_setting(material, "orientation_deg", 0.0)))
+    return {
+        "gain": float(_setting(material, "gain_ru", 1000.0)),
+        "f0": float(_setting(material, "f0", 0.04)),
+        "angle": angle,
+        "L": int(_setting(material, "L", 0) or 0),
+        "lights": [obj for obj in lights if obj is not None and obj.type == "LIGHT" and obj.data is not None],
+    }
 
 
 def light_terms(lights) -> tuple[np.ndarray, np.ndarray]:
     """(vectors, colours), each (MAX_LIGHTS, 4) float32, for the shader.
 
-    Vector: point, spot and area lights → (world position, 1); sun → (unit direction
-    toward the sun, 0). Colour: light colour × strength (W for point/spot/area, W/m²
-    for sun), as in the material; no distance fall-off.
+    As material.py's light frame: a sun → (its +Z axis, the direction toward it, 0) with
+    irradiance E = strength; a point, spot or area light → (world location, 1) with
+    E = power / (4π d²), the fall-off applied per fragment. Colour = light colour × E's
+    numerator (strength or power); it multiplies the RGB after the XYZ conversion.
     """
     vectors = np.zeros((MAX_LIGHTS, 4), dtype=np.float32)
     colours = np.zeros((MAX_LIGHTS, 4), dtype=np.float32)
-    terms = []
-    for obj in lights:
+    for i, obj in enumerate(list(lights)[:MAX_LIGHTS]):
         light = obj.data
         m = np.array(obj.matrix_world, dtype=np.float64).reshape(4, 4)
         if light.type == "SUN":
             d = m[:3, 2]
             n = np.linalg.norm(d)
-            vec = (*(d / n if n > 0 else (0.0, 0.0, 1.0)), 0.0)
+            vectors[i] = (*(d / n if n > 0 else (0.0, 0.0, 1.0)), 0.0)
         else:
-            vec = (*m[:3, 3], 1.0)
-        colour = np.array(light.color, dtype=np.float64) * float(light.energy)
-        terms.append((float(np.abs(colour).sum()), vec, colour))
-    terms.sort(key=lambda t: -t[0])
-    for i, (_, vec, colour) in enumerate(terms[:MAX_LIGHTS]):
-        vectors[i] = vec
-        colours[i, :3] = colour
+            vectors[i] = (*m[:3, 3], 1.0)
+        colours[i, :3] = np.array(light.color, dtype=np.float64) * float(light.energy)
     return vectors, colours
+
+
+def working_matrix() -> np.ndarray:
+    """XYZ → the file's working space (colour.working_matrix of the add-on; Rec.709 else)."""
+    module = _sibling("colour")
+    try:
+        m = np.asarray(module.working_matrix(), dtype=np.float64) if module is not None else XYZ_TO_REC709
+    except Exception:
+        m = XYZ_TO_REC709
+    return m if m.shape == (3, 3) and np.all(np.isfinite(m)) else XYZ_TO_REC709
 
 
 # ---------------------------------------------------------------------------
@@ -391,7 +473,7 @@ class _State:
         self.shader = None
         self.shader_failed = False
         self.batches = {}   # object name → {"batch": {mat_index: GPUBatch}, "dirty": bool}
-        self.textures = {}  # material name → (GPUTexture, uniforms dict)
+        self.textures = {}  # material name → (GPUTexture, Tables) or None
         self.dirty_all = True
         self.warned = set()
 
@@ -438,9 +520,8 @@ def _shader():
 
 def _texture(material):
     key = material.name_full
-    cached = _state.textures.get(key)
-    if cached is not None:
-        return cached
+    if key in _state.textures:  # None: no tables (until the material or an image changes)
+        return _state.textures[key]
     tables = _read_tables(material)
     if tables is None:
         _state.textures[key] = None
@@ -451,9 +532,7 @@ def _texture(material):
     count, height, width, _ = layers.shape
     buffer = gpu.types.Buffer("FLOAT", layers.size, layers.ravel())
     texture = gpu.types.GPUTexture((width, height), layers=count, format="RGBA32F", data=buffer)
-    L = _setting(material, ("table_count", "L", "terms"), None)
-    uniforms = table_uniforms(tables, L if isinstance(L, int) and L > 0 else None)
-    _state.textures[key] = (texture, uniforms)
+    _state.textures[key] = (texture, tables)
     return _state.textures[key]
 
 
@@ -469,7 +548,7 @@ def _object_batches(obj, depsgraph, shader):
     try:
         uv_map = None
         for slot in obj.material_slots:
-            uv_map = _setting(slot.material, ("uv_map",), None) or uv_map
+            uv_map = _setting(slot.material, "uv_map", "") or uv_map
         data = mesh_arrays(mesh, evaluated.matrix_world, uv_map)
     finally:
         evaluated.to_mesh_clear()
@@ -546,26 +625,22 @@ def _draw_preview(context, scene):
         shader.bind()
         shader.uniform_float("chebdiff_view_projection", view_projection)
         shader.uniform_float("chebdiff_view", view)
-        shader.uniform_float("chebdiff_xyz_to_rgb", matrix_columns(_working_matrix(scene)))
+        matrix = working_matrix()
+        ubos = []  # alive until the draws are done
         for obj, materials in work:
             batches = _object_batches(obj, depsgraph, shader)
-            for index, material, (texture, uniforms) in materials:
+            for index, material, (texture, tables) in materials:
                 batch = batches.get(index)
                 if batch is None:
                     continue
-                for name, value in uniforms.items():
-                    (shader.uniform_int if isinstance(value, int) else shader.uniform_float)(name, value)
-                shader.uniform_float("chebdiff_f0", float(_setting(material, ("f0",), 0.04)))
-                shader.uniform_float("chebdiff_gain", float(_setting(material, ("gain",), 1.0)))
-                angle = float(_setting(material, ("orientation", "orientation_angle", "angle"), 0.0))
-                shader.uniform_float("chebdiff_angle", angle)
-                vectors, colours = light_terms(_light_objects(material, scene))
-                count = int(np.count_nonzero(np.abs(colours).sum(axis=1)))
-                shader.uniform_int("chebdiff_light_count", count)
-                shader.uniform_vector_float(shader.uniform_from_name("chebdiff_light_vector"),
-                                            gpu.types.Buffer("FLOAT", vectors.size, vectors.ravel()), 4, MAX_LIGHTS)
-                shader.uniform_vector_float(shader.uniform_from_name("chebdiff_light_colour"),
-                                            gpu.types.Buffer("FLOAT", colours.size, colours.ravel()), 4, MAX_LIGHTS)
+                shading = material_shading(material, scene)
+                vectors, colours = light_terms(shading["lights"])
+                params = pack_params(table_uniforms(tables, shading["L"] if shading["L"] > 0 else None),
+                                     shading["f0"], shading["gain"], shading["angle"], vectors, colours,
+                                     min(len(shading["lights"]), MAX_LIGHTS), matrix)
+                ubo = gpu.types.GPUUniformBuf(params)
+                ubos.append(ubo)
+                shader.uniform_block("chebdiff_params", ubo)
                 shader.uniform_sampler("chebdiff_tables", texture)
                 batch.draw(shader)
         _state.dirty_all = False
@@ -573,21 +648,6 @@ def _draw_preview(context, scene):
         gpu.state.blend_set("NONE")
         gpu.state.depth_mask_set(True)
         gpu.state.depth_test_set("NONE")
-
-
-def _working_matrix(scene):
-    """XYZ → working space; the add-on may offer ``table_images.xyz_to_working(scene)``."""
-    try:
-        from . import table_images
-
-        fn = getattr(table_images, "xyz_to_working", None)
-        if fn is not None:
-            m = np.asarray(fn(scene), dtype=np.float64)
-            if m.shape == (3, 3) and np.all(np.isfinite(m)):
-                return m
-    except Exception:
-        pass
-    return XYZ_TO_REC709
 
 
 # ---------------------------------------------------------------------------

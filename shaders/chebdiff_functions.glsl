@@ -234,7 +234,7 @@ vec3 chebdiff_series(vec3 uvw)
   chebdiff_axis(uvw.x, i0.x, f.x);
   chebdiff_axis(uvw.y, i0.y, f.y);
   int layers = textureSize(chebdiff_tables, 0).z;
-  int count = clamp(chebdiff_count, 0, layers);
+  int count = clamp(chebdiff_count, 0, layers - (chebdiff_domain != 0 ? 1 : 0));
   vec3 total = vec3(0.0);
   if (chebdiff_method == 0) {
     float w_lo = -2.0;

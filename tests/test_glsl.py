@@ -159,15 +159,20 @@ def reference(tables, wi, wv, L, gain=1.0, matrix=None, float32_uvw=False):
     return out.reshape(wi.shape)
 
 
-def relative_error(gpu, ref, blocks):
-    """The test's error measure (module docstring), per pixel and channel."""
+def relative_error(gpu, ref, blocks, per_pixel=False):
+    """The test's error measure (module docstring), per pixel and channel.
+
+    ``per_pixel`` (RGB after the XYZ → RGB matrix): relative to the pixel's brightest
+    channel instead of each channel, since the matrix cancels in the dim channels."""
     rel = np.zeros_like(ref)
+    size = np.abs(ref).max(axis=-1, keepdims=True) if per_pixel else np.abs(ref)
+    size = np.broadcast_to(size, ref.shape)
     for b in np.unique(blocks):
         sel = blocks == b
         floor = FLOOR * np.abs(ref[sel]).max()
         if floor == 0:
             floor = 1e-30
-        rel[sel] = np.abs(gpu[sel] - ref[sel]) / np.maximum(np.abs(ref[sel]), floor)
+        rel[sel] = np.abs(gpu[sel] - ref[sel]) / np.maximum(size[sel], floor)
     return rel
 
 
@@ -230,7 +235,8 @@ def test_glsl_gain_and_working_space(evaluators, tables, inputs):
     gpu = evaluators("paper").evaluate(wi, wv, L=3, gain=gain, matrix=vp.XYZ_TO_REC709)
     assert np.isfinite(gpu).all()
     ref = reference(tables["paper"], wi, wv, 3, gain=gain, matrix=vp.XYZ_TO_REC709)
-    rel = relative_error(gpu, ref, blocks)
+    # per pixel, relative to its brightest channel: the matrix cancels in dim channels
+    rel = relative_error(gpu, ref, blocks, per_pixel=True)
     print(f"paper L=3 × 4000 RU → Rec.709: max relative error {rel.max():.2e}")
     assert rel.max() <= TOLERANCE
 
@@ -309,3 +315,98 @@ def test_functions_file_has_no_host_declarations():
     assert "#version" not in code
     assert not re.search(r"^\s*(uniform|in|out|layout)\b", code, flags=re.M)
     assert not re.search(r"\bvoid\s+main\s*\(", code)
+
+
+# ---------------------------------------------------------------------------
+# The viewport shader of chebdiff_addon/viewport.py, end to end on moderngl
+# ---------------------------------------------------------------------------
+
+def _look_at(eye, target, up=(0.0, 0.0, 1.0)):
+    eye, target, up = (np.asarray(x, dtype=np.float64) for x in (eye, target, up))
+    f = target - eye
+    f /= np.linalg.norm(f)
+    r = np.cross(f, up)
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    view = np.eye(4)
+    view[0, :3], view[1, :3], view[2, :3] = r, u, -f
+    view[:3, 3] = -view[:3, :3] @ eye
+    return view
+
+
+def _perspective(fov_deg, aspect, near, far):
+    t = 1.0 / np.tan(np.radians(fov_deg) / 2)
+    p = np.zeros((4, 4))
+    p[0, 0], p[1, 1] = t / aspect, t
+    p[2, 2], p[2, 3] = (far + near) / (near - far), 2 * far * near / (near - far)
+    p[3, 2] = -1.0
+    return p
+
+
+def test_viewport_shader_end_to_end(ctx, tables):
+    """viewport.py's vertex + fragment shader (declared as Blender declares its create
+    info) on a UV-rotated plane under a sun and a point light, against the evaluator."""
+    vp = H.load_viewport_module()
+    tab = tables["paper"]
+    size = 96
+    renderer = H.ViewportRenderer(ctx, tab, size, size)
+    alpha, angle = 0.4, 0.3  # tangent direction in the plane, material orientation
+    tangent = np.array([np.cos(alpha), np.sin(alpha), 0.0])
+    arrays = {
+        "pos": np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32),
+        "nor": np.tile(np.array([0, 0, 1], np.float32), (4, 1)),
+        "tan": np.tile(np.array([*tangent, 1.0], np.float32), (4, 1)),
+        "tris": {0: np.array([[0, 1, 2], [0, 2, 3]], np.uint32)},
+    }
+    eye = np.array([0.5, -0.8, 2.2])
+    view_projection = _perspective(55.0, 1.0, 0.1, 10.0) @ _look_at(eye, (0.1, 0.1, 0.0))
+    sun = np.array([-0.1, 0.35, 1.0]) / np.linalg.norm([-0.1, 0.35, 1.0])
+    point = np.array([-0.6, 0.5, 1.4])
+    vectors = np.zeros((vp.MAX_LIGHTS, 4), np.float32)
+    colours = np.zeros((vp.MAX_LIGHTS, 4), np.float32)
+    vectors[0], colours[0, :3] = (*sun, 0.0), np.array([1.0, 0.9, 0.8]) * 3.0
+    vectors[1], colours[1, :3] = (*point, 1.0), np.array([0.7, 0.8, 1.0]) * 100.0
+    gain, f0 = 1000.0, 0.04
+    params = vp.pack_params(vp.table_uniforms(tab), f0, gain, angle, vectors, colours, 2, vp.XYZ_TO_REC709)
+    try:
+        positions = renderer.render(arrays, view_projection, (*eye, 1.0), params, which="position")
+        shaded = renderer.render(arrays, view_projection, (*eye, 1.0), params)
+    finally:
+        renderer.release()
+    covered = positions[..., 3] > 0.5
+    assert covered.mean() > 0.3, "the plane should fill much of the frame"
+    assert np.isfinite(shaded).all() and (shaded[..., :3] >= 0).all()
+    assert np.all(shaded[~covered, :3] == 0)
+    P = positions[covered, :3].astype(np.float64)
+    n = np.array([0.0, 0.0, 1.0])
+    b0 = np.cross(n, tangent)
+    t_r = np.cos(angle) * tangent + np.sin(angle) * b0
+    b_r = np.cos(angle) * b0 - np.sin(angle) * tangent
+    frame = np.stack([t_r, b_r, n])  # rows: local x, y, z
+
+    def local(d):
+        d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+        return d @ frame.T
+
+    wv = local(eye - P)
+    expected = np.zeros_like(P)
+    for vec, colour in ((vectors[0], colours[0]), (vectors[1], colours[1])):
+        if vec[3] > 0.5:
+            to_light = vec[:3].astype(np.float64) - P
+            falloff = 1.0 / (4 * np.pi * np.sum(to_light**2, axis=-1))
+        else:
+            to_light = np.broadcast_to(vec[:3].astype(np.float64), P.shape)
+            falloff = np.ones(len(P))
+        xyz = tab.evaluate(local(to_light), wv) * falloff[:, None]
+        expected += (xyz @ vp.XYZ_TO_REC709.T) * colour[:3].astype(np.float64)
+    expected = np.maximum(gain * expected, 0.0)
+    got = shaded[covered, :3].astype(np.float64)
+    # RGB: relative to the pixel's brightest channel (the XYZ → RGB matrix cancels, so a
+    # dim channel of a bright pixel carries the bright channels' float32 rounding).
+    floor = FLOOR * np.abs(expected).max()
+    scale = np.maximum(np.abs(expected).max(axis=-1, keepdims=True), floor)
+    rel = np.abs(got - expected) / scale
+    print(f"viewport shader end to end: max relative error {rel.max():.2e} over {covered.sum()} pixels, "
+          f"peak {expected.max():.3g}")
+    assert expected.max() > 0
+    assert rel.max() <= 1e-3
