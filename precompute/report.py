@@ -152,6 +152,11 @@ class Setup:
     timing_wv: np.ndarray
 
 
+def exposure_gain(setup: Setup) -> float:
+    """The gain that shows the reference slice's 99.5th-percentile Y at display white (Y = 1)."""
+    return 1.0 / setup.scale_slice
+
+
 class SnappedReferences:
     """BR at the texel-snapped (u, v) of each resolution, computed once and shared by all L."""
 
@@ -190,6 +195,8 @@ def measure_tables(setup: Setup, snapped: SnappedReferences, tables, L: int, ext
         row.update({f"{name}_interp_{k}": getattr(total, k) - getattr(w_only, k) for k in ("mean", "p95", "max")})
     de = errors.ciede2000(sl["test"], s.ref_slice, s.gain)
     row.update(errors.Summary.of(de).as_dict("slice_de2000"))
+    de = errors.ciede2000(sl["test"], s.ref_slice, exposure_gain(s))
+    row.update(errors.Summary.of(de).as_dict("slice_de2000_exposed"))
     # The estimator's check: Y at texel centres without the factor, relative to the peak sample.
     factor = shading_factor(s.slice_wi, s.slice_wv)
     lit = factor > 0
@@ -223,9 +230,9 @@ def _slice_image(setup: Setup, xyz_inside: np.ndarray) -> np.ndarray:
 
 def _to_srgb(xyz_image: np.ndarray, gain: float) -> np.ndarray:
     try:
-        from .slices import xyz_to_srgb_image
+        from .slices import srgb_image
 
-        return np.asarray(xyz_to_srgb_image(xyz_image, gain))
+        return np.asarray(srgb_image(xyz_image, gain))
     except Exception:
         return errors.xyz_to_srgb_uint8(xyz_image, gain)
 
@@ -255,7 +262,12 @@ def run_measurements(args, log=print) -> dict:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        field = load_heightfield(args.heightfield, args.pixel_size_um, args.height_um)
+        try:  # the CLI's loader also knows builtin:NAME fields
+            from .cli import load_field
+
+            field = load_field(args)
+        except ImportError:
+            field = load_heightfield(args.heightfield, args.pixel_size_um, args.height_um)
     weights = spectral_weights(args.illuminant)
     wi, wv, inside = normal_incidence_view_grid(args.slice_size)
     pwi, pwv = random_pairs(args.pairs, args.seed)
@@ -472,10 +484,14 @@ def write_report(result: dict, args, out: Path, plots: list[str]) -> Path:
     panels = [("reference", "Reference (BR)")] + [(f"M_L{L}", f"M, L = {L}") for L in FIGURE_M_L if L <= args.max_L]
     panels += [(f"B_L{L}", f"B, L = {L}") for L in FIGURE_B_L if f"B_L{L}" in result["images"]]
     lines += ["| " + " | ".join(t for _, t in panels) + " |", "|" + "|".join("---" for _ in panels) + "|",
-              "| " + " | ".join(f"![{t}](slice_{k}.png)" for k, t in panels) + " |", ""]
+              "| " + " | ".join(f"![{t}](slice_{k}.png)" for k, t in panels) + " |",
+              "| " + " | ".join(f"![{t}, exposed](slice_{k}_exposed.png)" for k, t in panels) + " |", "",
+              f"Top row: gain {args.gain:g} RU. Bottom row: gain {exposure_gain(setup):.3g} RU, which maps the reference's "
+              f"99.5th-percentile Y to display white (in this project's units, MODEL.md §3, a gain of {args.gain:g} RU "
+              f"clips most of the slice to white).", ""]
     lines += ["## Error against L", ""]
     header = ["method", "L", "memory f32 / f16 (MiB)", "bake (s)", "shader cost", "slice mean", "slice p95",
-              "slice max", "ΔE00 mean / p95", "pairs mean", "pairs p95", "pairs max", "w-only slice p95",
+              "slice max", "ΔE00 mean / p95", "ΔE00 p95 exposed", "pairs mean", "pairs p95", "pairs max", "w-only slice p95",
               "w-only pairs p95", "interp. slice p95 (total − w)"]
     table = []
     for r in [M[L] for L in sorted(M)] + [B[L] for L in sorted(B)]:
@@ -483,7 +499,8 @@ def write_report(result: dict, args, out: Path, plots: list[str]) -> Path:
             "M" if r["method"] == "chebyshev" else "B", r["L"],
             f"{_mb(r['bytes_float32'])} / {_mb(r['bytes_float16'])}", f"{r['bake_s']:.1f}",
             f"{r['shader_cost']:.3g}", _pct(r["slice_err_mean"]), _pct(r["slice_err_p95"]), _pct(r["slice_err_max"]),
-            f"{r['slice_de2000_mean']:.2f} / {r['slice_de2000_p95']:.2f}", _pct(r["pairs_err_mean"]),
+            f"{r['slice_de2000_mean']:.2f} / {r['slice_de2000_p95']:.2f}", f"{r['slice_de2000_exposed_p95']:.2f}",
+            _pct(r["pairs_err_mean"]),
             _pct(r["pairs_err_p95"]), _pct(r["pairs_err_max"]), _pct(r["slice_werr_p95"]),
             _pct(r["pairs_werr_p95"]), _pct(r["slice_interp_p95"])])
     lines += _md_table(header, table)
@@ -501,13 +518,13 @@ def write_report(result: dict, args, out: Path, plots: list[str]) -> Path:
               "(no interpolation). Interpolation: total − w-only. With the converged tables (largest L) the total "
               "error is the interpolation error alone.", ""]
     header = ["resolution", "L", "total slice p95", "w-only slice p95", "interp. slice p95", "total pairs p95",
-              "w-only pairs p95", "ΔE00 p95"]
+              "w-only pairs p95", "ΔE00 p95", "ΔE00 p95 exposed"]
     table = []
     for r in sorted((r for r in rows if r["method"] == "chebyshev"), key=lambda r: (r["L"], r["resolution"])):
         if r["L"] in (1, 2, 3, args.max_L):
             table.append([r["resolution"], r["L"], _pct(r["slice_err_p95"]), _pct(r["slice_werr_p95"]),
                           _pct(r["slice_interp_p95"]), _pct(r["pairs_err_p95"]), _pct(r["pairs_werr_p95"]),
-                          f"{r['slice_de2000_p95']:.2f}"])
+                          f"{r['slice_de2000_p95']:.2f}", f"{r['slice_de2000_exposed_p95']:.2f}"])
     lines += _md_table(header, table) + [""]
     # The estimator.
     cheb = result["cheb_main"]
@@ -561,7 +578,7 @@ def summary_lines(result: dict, args) -> list[str]:
     if 2 in M:
         m2 = M[2]
         out.append(f"- Method M with L = 2: slice error p95 {_pct(m2['slice_err_p95'])} (w-only {_pct(m2['slice_werr_p95'])}), "
-                   f"ΔE00 p95 {m2['slice_de2000_p95']:.2f}, pairs p95 {_pct(m2['pairs_err_p95'])}; "
+                   f"ΔE00 p95 {m2['slice_de2000_p95']:.2f} (exposed: {m2['slice_de2000_exposed_p95']:.2f}), pairs p95 {_pct(m2['pairs_err_p95'])}; "
                    f"{_mb(m2['bytes_float32'])} MiB in float32.")
         for key, what in (("slice_werr_p95", "w-only slice error"), ("slice_err_p95", "total slice error")):
             L_b = equal_error_L(B, m2[key], key)
@@ -580,7 +597,9 @@ def write_outputs(result: dict, args, log=print) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     write_csv(result["rows"], out / "metrics.csv")
     for key, xyz in result["images"].items():
-        _save_png(_to_srgb(_slice_image(result["setup"], xyz), args.gain), out / f"slice_{key}.png")
+        image = _slice_image(result["setup"], xyz)
+        _save_png(_to_srgb(image, args.gain), out / f"slice_{key}.png")
+        _save_png(_to_srgb(image, exposure_gain(result["setup"])), out / f"slice_{key}_exposed.png")
     plots = make_plots(result["rows"], args.resolution, out)
     extra = {"taylor_converged_at": result["taylor_converged_at"], "br_time_s": result["br_time_s"],
              "scale_slice": result["setup"].scale_slice, "scale_pairs": result["setup"].scale_pairs}
