@@ -81,25 +81,34 @@ def band_weights(freq_um: np.ndarray, n: int, length_um: float, sigma_s_um: floa
     return BandWeights(start, weights)
 
 
-def band_matrix_blocks(band: BandWeights, group: int = 16) -> list[tuple[slice, slice, np.ndarray]]:
+def band_matrix_blocks(band: BandWeights, max_group: int = 32, max_waste: float = 1.5) -> list[tuple[slice, slice, np.ndarray]]:
     """Split banded weights into dense blocks for matrix products.
 
-    Consecutive frequencies are grouped; each group gets the union of its bins.
-    Returns ``(freq_slice, bin_slice, block)`` with ``block`` of shape
-    (bins, freqs) so that ``out[..., freq_slice] = data[..., bin_slice] @ block``.
-    Groups whose weights are all zero (beyond the DFT range) are skipped.
+    Consecutive frequencies are grouped while the group's dense block (the union
+    of its bins × its frequencies) holds at most ``max_waste`` times the band's own
+    entries: near the centre of the non-linear grid many texels share bins, near the
+    rim each texel has bins of its own. Returns ``(freq_slice, bin_slice, block)``
+    with ``block`` of shape (bins, freqs), so that ``out[..., freq_slice] =
+    data[..., bin_slice] @ block``. Groups whose weights are all zero (beyond the
+    DFT range) are skipped.
     """
     blocks = []
     count = len(band.start)
-    for lo in range(0, count, group):
-        hi = min(lo + group, count)
+    lo = 0
+    while lo < count:
+        hi = lo + 1
+        while hi < count and hi - lo < max_group:
+            span = int(band.start[hi]) + band.width - int(band.start[lo])
+            if span * (hi + 1 - lo) > max_waste * band.width * (hi + 1 - lo) + band.width * band.width:
+                break
+            hi += 1
         w = band.weights[lo:hi]
-        if not w.any():
-            continue
-        b_lo = int(band.start[lo:hi].min())
-        b_hi = int(band.start[lo:hi].max()) + band.width
-        block = np.zeros((b_hi - b_lo, hi - lo))
-        rows = band.start[lo:hi, None] - b_lo + np.arange(band.width)[None, :]
-        np.put_along_axis(block.T, rows, w, axis=1)
-        blocks.append((slice(lo, hi), slice(b_lo, b_hi), block))
+        if w.any():
+            b_lo = int(band.start[lo:hi].min())
+            b_hi = int(band.start[lo:hi].max()) + band.width
+            block = np.zeros((b_hi - b_lo, hi - lo))
+            rows = band.start[lo:hi, None] - b_lo + np.arange(band.width)[None, :]
+            np.put_along_axis(block.T, rows, w, axis=1)
+            blocks.append((slice(lo, hi), slice(b_lo, b_hi), block))
+        lo = hi
     return blocks

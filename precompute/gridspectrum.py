@@ -65,11 +65,14 @@ def phasor(two_pi_h: np.ndarray, kappa: float, ramp: np.ndarray, out: np.ndarray
 class GridWindow:
     """The coherence window of one wavelength on the texel grid, as dense blocks.
 
-    ``apply(spectra)`` maps centred spectra (k, Ny, Nx) to the windowed sums
-    S on the grid (k, len(v_grid), len(u_grid)), v first, then u.
+    ``apply(spectra_t)`` maps centred, *transposed* spectra (k, Nx, Ny) — bins along
+    x first — to the windowed sums S on the grid (k, len(v_grid), len(u_grid)).
+    Both stages contract the middle axis with real weights acting on the float view
+    of complex rows, so a complex multiply-add costs two real ones: u first, then a
+    transpose, then v.
     """
 
-    blocks_u: list
+    blocks_u_t: list
     blocks_v_t: list
     shape: tuple[int, int]  # (len(v_grid), len(u_grid))
     dtype: type = np.complex64
@@ -77,36 +80,36 @@ class GridWindow:
     @classmethod
     def build(cls, u_grid, v_grid, wavelength_um, n_xy, size_um, sigma_s_um, dtype=np.complex64) -> "GridWindow":
         nx, ny = n_xy
+        real = np.finfo(dtype).dtype
         bu = band_matrix_blocks(band_weights(np.asarray(u_grid) / wavelength_um, nx, size_um[0], sigma_s_um, BAKE_WINDOW_TOL))
         bv = band_matrix_blocks(band_weights(np.asarray(v_grid) / wavelength_um, ny, size_um[1], sigma_s_um, BAKE_WINDOW_TOL))
-        real = np.finfo(dtype).dtype
-        return cls(
-            [(fs, bs, block.astype(dtype)) for fs, bs, block in bu],
-            [(fs, bs, np.ascontiguousarray(block.T, dtype=real)) for fs, bs, block in bv],
-            (len(v_grid), len(u_grid)),
-            dtype,
-        )
 
-    def macs(self, nx: int) -> int:
+        def transposed(blocks):
+            return [(fs, bs, np.ascontiguousarray(block.T, dtype=real)) for fs, bs, block in blocks]
+
+        return cls(transposed(bu), transposed(bv), (len(v_grid), len(u_grid)), dtype)
+
+    def macs(self, nx: int, ny: int) -> int:
         """Real multiply-adds per spectrum."""
-        gv = self.shape[0]
-        return sum(b.size for _, _, b in self.blocks_v_t) * nx * 2 + sum(b.size for _, _, b in self.blocks_u) * gv * 4
+        gu = self.shape[1]
+        return 2 * (sum(b.size for _, _, b in self.blocks_u_t) * ny + sum(b.size for _, _, b in self.blocks_v_t) * gu)
 
-    def apply(self, spectra: np.ndarray) -> np.ndarray:
-        spectra = np.ascontiguousarray(spectra, dtype=self.dtype)
-        real = np.finfo(self.dtype).dtype
-        k, _, nx = spectra.shape
+    @staticmethod
+    def _contract(blocks_t, data: np.ndarray, rows: int) -> np.ndarray:
+        """out[:, f, :] = Σ_b block_t[f, b] data[:, b, :] over the blocks, on float views."""
+        real = np.finfo(data.dtype).dtype
+        out = np.zeros((data.shape[0], rows, data.shape[2]), dtype=data.dtype)
+        src, dst = data.view(real), out.view(real)
+        for fs, bs, block_t in blocks_t:
+            np.matmul(block_t, src[:, bs, :], out=dst[:, fs, :])
+        return out
+
+    def apply(self, spectra_t: np.ndarray) -> np.ndarray:
+        spectra_t = np.ascontiguousarray(spectra_t, dtype=self.dtype)
         gv, gu = self.shape
-        # v first: the real weights act on the float view of complex rows.
-        along_v = np.zeros((k, gv, nx), dtype=self.dtype)
-        sv = spectra.view(real)
-        av = along_v.view(real)
-        for fs, bs, block_t in self.blocks_v_t:
-            np.matmul(block_t, sv[:, bs, :], out=av[:, fs, :])
-        result = np.zeros((k, gv, gu), dtype=self.dtype)
-        for fs, bs, block in self.blocks_u:
-            result[:, :, fs] = along_v[:, :, bs] @ block
-        return result
+        along_u = self._contract(self.blocks_u_t, spectra_t, gu)  # (k, gu, ny)
+        along_u = np.ascontiguousarray(along_u.transpose(0, 2, 1))  # (k, ny, gu)
+        return self._contract(self.blocks_v_t, along_u, gv)  # (k, gv, gu)
 
 
 def grid_spectrum_sq(
@@ -128,15 +131,16 @@ def grid_spectrum_sq(
     ny, nx = heights_um.shape
     window = GridWindow.build(u_grid, v_grid, wavelength_um, (nx, ny), (nx * pixel_size_um, ny * pixel_size_um), sigma_s_um)
     gv, gu = window.shape
-    two_pi_h = (2.0 * math.pi * heights_um).astype(np.float32)
-    ramp = (-centring_phase_rad(nx, ny)).astype(np.float32)
+    # Transposed (x first), so the FFT hands the window its bins along x on the middle axis.
+    two_pi_h = np.ascontiguousarray((2.0 * math.pi * heights_um).T, dtype=np.float32)
+    ramp = np.ascontiguousarray((-centring_phase_rad(nx, ny)).T, dtype=np.float32)
     per_kappa = 8 * (2 * ny * nx + gv * nx + 2 * gv * gu)
     stack = max(1, min(len(kappas), memory_budget_bytes // per_kappa))
     for lo in range(0, len(kappas), stack):
         if cancelled is not None and cancelled():
             raise BakeCancelled()
         ks = slice(lo, min(lo + stack, len(kappas)))
-        phases = np.empty((ks.stop - ks.start, ny, nx), dtype=np.complex64)
+        phases = np.empty((ks.stop - ks.start, nx, ny), dtype=np.complex64)
         for row, kappa in enumerate(kappas[ks]):
             phasor(two_pi_h, float(kappa), ramp, phases[row])
         spectra = scipy.fft.ifft2(phases, axes=(-2, -1), workers=-1, overwrite_x=True)
@@ -148,5 +152,5 @@ def grid_spectrum_sq(
             counts.ffts += k
             counts.fft_points += k * nx * ny
             counts.phasors += k * nx * ny
-            counts.window_macs += k * window.macs(nx)
+            counts.window_macs += k * window.macs(nx, ny)
         yield ks, np.square(sums.real) + np.square(sums.imag)

@@ -75,7 +75,7 @@ def bake_taylor_set(
     top = max(orders.values())
     sigma = default_sigma_s_um(field.size_um) if sigma_s_um is None else sigma_s_um
     weights = spectral_weights(illuminant)
-    spectra = height_power_spectra(field.centred(), top)
+    spectra_t = np.ascontiguousarray(height_power_spectra(field.centred(), top).transpose(0, 2, 1))
     g = grid.samples()
     n = np.arange(top + 1)
     acc = {L: np.zeros((3, L, grid.size, grid.size)) for L in orders}
@@ -85,7 +85,7 @@ def bake_taylor_set(
         window = GridWindow.build(g, g, lam, (field.nx, field.ny), field.size_um, sigma, np.complex128)
         # Â_n = i^n (2k)^n A_n, so that (2k)^p D_p = Re Σ_{n+m=p} Â_n conj(Â_m).
         factor = (1j) ** n * (2.0 * (2.0 * math.pi / lam)) ** n
-        scaled = window.apply(spectra) * factor[:, None, None]
+        scaled = window.apply(spectra_t) * factor[:, None, None]
         re, im = np.ascontiguousarray(scaled.real), np.ascontiguousarray(scaled.imag)
         del scaled
         d_hat = np.zeros((2 * top + 1, grid.size, grid.size))
