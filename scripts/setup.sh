@@ -5,10 +5,18 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-PYTHON=${PYTHON:-python3.11}
-if ! command -v "$PYTHON" >/dev/null; then
-    echo "setup: $PYTHON not found (bpy 5.0 wheels need Python 3.11)" >&2
-    exit 1
+# bpy 5.0 wheels need exactly Python 3.11.
+find_python() {
+    for candidate in "${PYTHON:-}" python3.11 "$HOME"/.pyenv/versions/3.11*/bin/python3.11 /usr/bin/python3.11 /usr/local/bin/python3.11; do
+        [ -n "$candidate" ] && command -v "$candidate" >/dev/null 2>&1 && { echo "$candidate"; return 0; }
+    done
+    return 1
+}
+if ! PYTHON=$(find_python); then
+    if command -v apt-get >/dev/null; then
+        apt-get update -qq && apt-get install -y -qq python3.11 python3.11-venv >/dev/null
+    fi
+    PYTHON=$(find_python) || { echo "setup: Python 3.11 not found (bpy 5.0 wheels need it)" >&2; exit 1; }
 fi
 
 # Mesa's llvmpipe gives EEVEE and the GLSL tests a software OpenGL; install it if absent.
