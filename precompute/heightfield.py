@@ -51,7 +51,6 @@ from pathlib import Path
 from typing import Callable, Optional, Tuple, Union
 
 import numpy as np
-from scipy import ndimage
 
 #: Shortest wavelength of the visible spectrum used by the Nyquist check (µm).
 NYQUIST_LAMBDA_MIN_UM = 0.38
@@ -711,6 +710,17 @@ def blazed_grating(size_px: SizePx, pixel_size_um: float,
     return HeightField(depth_um * fraction, dx, source)
 
 
+def periodic_gaussian_filter(values: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Gaussian blur of a periodic array (std ``sigma_px`` pixels), exact in Fourier space.
+
+    NumPy only, so the add-on's built-in field needs no SciPy.
+    """
+    fy = np.fft.fftfreq(values.shape[0])[:, None]
+    fx = np.fft.rfftfreq(values.shape[1])[None, :]
+    transfer = np.exp(-2.0 * (np.pi * sigma_px) ** 2 * (fx * fx + fy * fy))
+    return np.fft.irfft2(np.fft.rfft2(values) * transfer, s=values.shape)
+
+
 def _smoothstep(t: np.ndarray) -> np.ndarray:
     """Cubic smoothstep of t clipped to [0, 1]."""
     t = np.clip(t, 0.0, 1.0)
@@ -790,10 +800,9 @@ def finger_nanostructure(size_px: SizePx = 256, pixel_size_um: float = 0.1,
         rise = 0.55 + 0.45 * np.clip((t - s0) / np.maximum(s1 - s0, 1e-12), 0.0, 1.0)
         heights = np.maximum(heights, peak[idx] * profile * ends * rise)
     roughness = rng.standard_normal((n_a, n_b))
-    roughness = ndimage.gaussian_filter(roughness, sigma=0.1 * spacing / dx, mode="wrap")
+    roughness = periodic_gaussian_filter(roughness, sigma_px=0.1 * spacing / dx)
     roughness *= 0.04 / max(float(roughness.std()), 1e-12)
-    heights = ndimage.gaussian_filter(heights + roughness, sigma=0.06 * spacing / dx,
-                                      mode="wrap")
+    heights = periodic_gaussian_filter(heights + roughness, sigma_px=0.06 * spacing / dx)
     if ridge_axis == "x":
         heights = heights.T                          # (n_a, n_b) = (Nx, Ny) -> (Ny, Nx)
     heights = _rescale_range(heights, height_um)
