@@ -520,6 +520,14 @@ def _osl_common_inputs(meta, L, tangent, cos_o, sin_o, location, direction, is_s
 
 # --------------------------------------------------------------------------- material
 
+def no_emission_sampling(material) -> None:
+    """The diffraction emission is a BRDF term, not a lamp: Cycles must not sample it as a
+    mesh light (that would only add noise and cost: every other surface would "see" it)."""
+    cycles = getattr(material, "cycles", None)
+    if cycles is not None and hasattr(cycles, "emission_sampling"):
+        cycles.emission_sampling = "NONE"
+
+
 def _clear(tree):
     if tree.animation_data is not None:
         for fcurve in list(tree.animation_data.drivers):
@@ -588,6 +596,7 @@ def ensure_diffraction_material(material, images, tables_meta, settings, scene=N
         _prepare_image(image)
     if hasattr(material, "use_nodes") and not material.use_nodes:
         material.use_nodes = True
+    no_emission_sampling(material)
     tree = material.node_tree
     _clear(tree)
     found_lights = light_list(settings, scene)

@@ -99,6 +99,7 @@ def ensure_screen_material(material, images, tables_meta, patch, beam, gain: flo
         mat._prepare_image(image)
     if hasattr(material, "use_nodes") and not material.use_nodes:
         material.use_nodes = True
+    mat.no_emission_sampling(material)
     tree = material.node_tree
     mat._clear(tree)
     b = mat.Builder(tree)
