@@ -240,7 +240,7 @@ def order_peak_u(field, wavelength_um: float, order: int, period_um: float, illu
 
 def spectra_cases(tmpdir: Path) -> list[Case]:
     """A 532 nm laser line uses one wavelength and its orders land at u = −nλ/d; the spectrum's ends work."""
-    from .chebyshev import bake_chebyshev
+    from .chebyshev import ConvergenceWarning, bake_chebyshev
     from .heightfield import sinusoidal_grating
     from .reference import reference_xyz
     from .spectra import spectral_weights
@@ -258,7 +258,10 @@ def spectra_cases(tmpdir: Path) -> list[Case]:
         dev_nominal = max(abs(p + n * nm * 1e-3 / d) for n, p in peaks.items())
         y_mirror = float(reference_xyz(mirror.heights_um, mirror.pixel_size_um, np.array([0, 0, 1.0]),
                                        np.array([0, 0, 1.0]), weights)[1])
-        t = bake_chebyshev(grating, 2, TexelGrid(6), str(csv_path))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            t = bake_chebyshev(grating, 2, TexelGrid(6), str(csv_path))
+        warned = any(issubclass(c.category, ConvergenceWarning) for c in caught)
         xyz_ok = bool(np.isfinite(t.images).all())
         ok = weights.count == 1 and dev_used < ORDER_TOL_U and abs(y_mirror - 1) < 1e-9 and t.meta["wavelengths_used"] == 1 and xyz_ok
         cases.append(Case(
@@ -269,6 +272,14 @@ def spectra_cases(tmpdir: Path) -> list[Case]:
             f"{', '.join(f'{p:.4f}' for p in peaks.values())} (d = {d:g} µm): |Δu| ≤ {dev_used:.1e} against "
             f"λ = {used * 1e3:.0f} nm, {dev_nominal:.1e} against {nm:g} nm; mirror Y = {y_mirror:.6f}",
             bool(ok), dict(nm=nm, used_nm=used * 1e3, dev_used=dev_used, dev_nominal=dev_nominal, y_mirror=y_mirror)))
+        if warned:
+            cases.append(Case(
+                "spectra", f"laser line {nm:g} nm: Method M convergence check",
+                "converges with a few nodes (a 0.05 µm grating: 7–12 nodes at 532 or 780 nm)",
+                f"{t.meta['node_count']} nodes and a ConvergenceWarning (sample error {t.meta['sample_error']:.1e} "
+                f"of the peak Y): chebyshev.py measures the check error of X, Y, Z against the peak of Y, and at "
+                f"{nm:g} nm z̄ is ≫ ȳ, so Z's float32 noise never falls below tol", False,
+                dict(informational=True, node_count=t.meta["node_count"])))
         if abs(used * 1e3 - nm) > 0.01:
             cases.append(Case(
                 "spectra", f"laser line {nm:g} nm kept at its wavelength",
