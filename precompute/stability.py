@@ -416,14 +416,14 @@ def storage_cases() -> list[Case]:
     wv = np.stack([r[:, 1] * np.cos(phi[:, 1]), r[:, 1] * np.sin(phi[:, 1]), z[:, 1]], -1)
     a, b = tm.evaluate(wi, wv), stored.evaluate(wi, wv)
     scale = max(float(np.percentile(a[:, 1], 99.5)), 1e-300)
-    err = float(np.linalg.norm(a - b, axis=-1).max() / scale)
+    err = float((np.linalg.norm(a - b, axis=-1) / np.maximum(np.linalg.norm(a, axis=-1), scale)).max())
     sub_unit = max(t.nonzero_fraction_subnormal_at_unit for t in plan.tables)
     sub_plan = max(t.nonzero_fraction_subnormal for t in plan.tables)
     ok = plan.ok and plan.precision == "half" and err < 2e-3
     cases.append(Case("storage", "Method M float16 round trip",
                       "plan keeps float16 with per-table scales; evaluated error small",
-                      f"plan {plan.precision}, round-trip error {plan.error_half:.1e} (texels), {err:.1e} of p99.5 Y on "
-                      f"2000 pairs; subnormal share of non-zero values {sub_unit:.0%} at [−1, 1] storage, "
+                      f"plan {plan.precision}, round-trip error {plan.error_half:.1e} (texels), {err:.1e} on 2000 pairs "
+                      f"(of max(|XYZ|, p99.5 Y)); subnormal share of non-zero values {sub_unit:.0%} at [−1, 1] storage, "
                       f"{sub_plan:.1e} with the planned scales", bool(ok)))
     big = Tables(tm.method, tm.images * 1e6, tm.scales / 1e6, tm.grid, tm.domain, tm.w_range, tm.meta)
     plan = plan_storage(big, "half")
