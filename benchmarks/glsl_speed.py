@@ -1,0 +1,266 @@
+"""GLSL runtime cost: full-screen 1024×1024 evaluation of shaders/chebdiff_functions.glsl.
+
+    .venv/bin/python benchmarks/glsl_speed.py [--frames 5] [--size 1024] [--half-count 250]
+                                              [--no-errors] [--sunbeam PATH]
+
+Renders one full-screen triangle into an RGBA32F target on a standalone OpenGL context
+(moderngl, EGL; Mesa llvmpipe on the project's machines, so the times are CPU software
+rendering, not a GPU), every pixel one (ωi, ωv) pair: light at θi = 30°, views over
+θv ≤ 80° (every pixel lit, no early exit). Times are the median of ``--frames`` frames
+after one warm-up, each bracketed by ``ctx.finish()`` (glFinish).
+
+Tables: Method M (L = 1…4 from one bake) and Method B (L = 3, 25, 67), baked on a small
+procedural finger field (64² pixels, 0.1 µm, 0.3 µm high) at the paper's texel grid
+(N = 250, 501² texels) unless ``--half-count`` says otherwise: the table *contents* do
+not change the cost, only their count and size. Texture memory is given two ways: the
+tables' own count (``Tables.nbytes``: RGB float32, + the domain image) and what this
+shader uploads (one RGBA32F texture array, the 4th channel carrying the per-table scale,
++ one layer for a per-texel domain).
+
+The equal-error comparison ("M at L = 2 vs B at the L where B reaches M's L = 2
+error") uses errors computed here with the evaluator on the Sunbeam sample
+(``../shared/data/xenopeltis_unicolor_100.png``, pixel 0.1 µm, height 0.44 µm, read in
+place, never copied): the w-only error of the normal-incidence slice (the table series
+at texel centres against Method BR at the same snapped (u, v), p95 of |ΔXYZ| over the
+reference's 99.5th-percentile Y, :func:`precompute.errors.table_error_split`) on a
+coarser grid (N = 100) for speed; that error does not depend on the grid much.
+
+``frame_time_s(tables, L, width, height)`` is the entry point ``precompute.report``
+uses for its shader-cost column.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import math
+import statistics
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+SUNBEAM = ROOT.parent / "shared" / "data" / "xenopeltis_unicolor_100.png"
+M_LS = (1, 2, 3, 4)
+B_LS = (3, 25, 67)
+
+
+def _harness():
+    name = "_chebdiff_glsl_harness"
+    module = sys.modules.get(name)
+    if module is None:
+        spec = importlib.util.spec_from_file_location(name, ROOT / "tests" / "glsl_harness.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return module
+
+
+_CONTEXT = None
+
+
+def context():
+    global _CONTEXT
+    if _CONTEXT is None:
+        _CONTEXT = _harness().create_context()
+    return _CONTEXT
+
+
+def frame_directions(width: int, height: int, theta_i_deg: float = 30.0, theta_v_max_deg: float = 80.0):
+    """(ωi, ωv) images (H, W, 3): fixed light, views on a concentric map of θv ≤ max."""
+    x = (np.arange(width) + 0.5) / width * 2 - 1
+    y = (np.arange(height) + 0.5) / height * 2 - 1
+    x, y = np.meshgrid(x, y)
+    r = np.hypot(x, y) / math.sqrt(2.0)
+    theta = np.radians(theta_v_max_deg) * r
+    phi = np.arctan2(y, x)
+    wv = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=-1)
+    ti = math.radians(theta_i_deg)
+    wi = np.broadcast_to(np.array([math.sin(ti), 0.0, math.cos(ti)]), wv.shape)
+    return wi.astype(np.float32), wv.astype(np.float32)
+
+
+def time_frames(evaluator, frames: int = 5) -> float:
+    """Median seconds per frame (after one warm-up), glFinish around each."""
+    ctx = evaluator.ctx
+    evaluator.draw()
+    ctx.finish()
+    times = []
+    for _ in range(max(1, frames)):
+        ctx.finish()
+        start = time.perf_counter()
+        evaluator.draw()
+        ctx.finish()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def frame_time_s(tables, L: int, width: int = 1024, height: int = 1024, frames: int = 5,
+                 hardware_filter: bool = False) -> float:
+    """Median GLSL seconds per width×height frame for L of these tables."""
+    H = _harness()
+    ev = H.GlslEvaluator(context(), tables, hardware_filter=hardware_filter)
+    try:
+        wi, wv = frame_directions(width, height)
+        ev.set_inputs(wi, wv)
+        ev.set_params(L)
+        out_check = None
+        seconds = time_frames(ev, frames)
+        out_check = ev.read()
+        if not np.isfinite(out_check).all():
+            raise RuntimeError("non-finite pixels in the benchmark frame")
+        return seconds
+    finally:
+        ev.release()
+
+
+def texture_bytes(tables, L: int) -> tuple[int, int]:
+    """(Tables.nbytes at float32 for L tables, bytes this shader uploads for L tables)."""
+    texels = tables.grid.size ** 2
+    domain = 1 if (tables.method == "chebyshev" and tables.w_range is not None) else 0
+    return tables.nbytes(4, L), (L + domain) * texels * 4 * 4
+
+
+def bake_speed_tables(half_count: int):
+    from precompute.chebyshev import bake_chebyshev
+    from precompute.heightfield import finger_nanostructure
+    from precompute.taylor import bake_taylor
+    from precompute.texgrid import TexelGrid
+
+    field = finger_nanostructure(64, 0.1, 1.2, 0.3, seed=1)
+    grid = TexelGrid(half_count)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = bake_chebyshev(field, max_L=max(M_LS), grid=grid)
+        b = {L: bake_taylor(field, L=L, grid=grid) for L in B_LS}
+    return m, b
+
+
+# --------------------------------------------------------------------------- errors
+
+def sunbeam_errors(path: Path, half_count: int = 100, slice_size: int = 96, taylor_ls=None, log=print) -> dict:
+    """w-only slice error p95 (relative to the reference's p99.5 Y) of M L = 1…4 and B L."""
+    from precompute import errors
+    from precompute.chebyshev import bake_chebyshev
+    from precompute.geometry import normal_incidence_view_grid
+    from precompute.heightfield import load_heightfield
+    from precompute.reference import reference_xyz
+    from precompute.spectra import spectral_weights
+    from precompute.taylor import bake_taylor
+    from precompute.texgrid import TexelGrid
+
+    field = load_heightfield(path, pixel_size_um=0.1, height_um=0.44)
+    grid = TexelGrid(half_count)
+    weights = spectral_weights("E")
+    wi, wv, inside = normal_incidence_view_grid(slice_size)
+    wi, wv = wi[inside], wv[inside]
+    t0 = time.perf_counter()
+    ref = reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, weights)
+    snapped = errors.snapped_reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, grid, weights)
+    scale = errors.reference_scale(ref)
+    log(f"  Sunbeam reference (Method BR) on {len(wi)} slice directions: {time.perf_counter() - t0:.1f} s")
+    result = {"M": {}, "B": {}, "half_count": half_count, "slice_size": slice_size}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = bake_chebyshev(field, max_L=max(M_LS), grid=grid)
+        for L in M_LS:
+            split = errors.table_error_split(m, L, wi, wv, ref, snapped, scale)
+            result["M"][L] = float(np.percentile(split["w"], 95))
+        for L in (taylor_ls or list(range(3, 68, 2))):
+            b = bake_taylor(field, L=L, grid=grid)
+            split = errors.table_error_split(b, L, wi, wv, ref, snapped, scale)
+            result["B"][L] = float(np.percentile(split["w"], 95))
+            result.setdefault("digits_lost", {})[L] = float(b.meta.get("digits_lost", float("nan")))
+    return result
+
+
+def equal_error_L(b_errors: dict, target: float):
+    for L in sorted(b_errors):
+        if b_errors[L] <= target:
+            return L
+    return None
+
+
+# --------------------------------------------------------------------------- main
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--frames", type=int, default=5)
+    parser.add_argument("--size", type=int, default=1024)
+    parser.add_argument("--half-count", type=int, default=250, help="texel grid N of the timed tables (2N+1 texels)")
+    parser.add_argument("--error-half-count", type=int, default=100)
+    parser.add_argument("--sunbeam", type=Path, default=SUNBEAM)
+    parser.add_argument("--no-errors", action="store_true", help="skip the Sunbeam error figures")
+    parser.add_argument("--hardware-filter", action="store_true", help="also time CHEBDIFF_HARDWARE_FILTER")
+    args = parser.parse_args(argv)
+
+    try:
+        ctx = context()
+    except Exception as exc:
+        print(f"no OpenGL context through EGL: {exc}")
+        return 1
+    print(f"OpenGL: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}); frame {args.size}×{args.size}, "
+          f"median of {args.frames} frames")
+    t0 = time.perf_counter()
+    m, b = bake_speed_tables(args.half_count)
+    print(f"bakes for timing (finger field 64², grid {m.grid.size}²): {time.perf_counter() - t0:.1f} s")
+    rows = []
+    for method, L, tables in [("M", L, m) for L in M_LS] + [("B", L, b[L]) for L in B_LS]:
+        seconds = frame_time_s(tables, L, args.size, args.size, args.frames)
+        hw = frame_time_s(tables, L, args.size, args.size, args.frames, True) if args.hardware_filter else None
+        spec_bytes, gpu_bytes = texture_bytes(tables, L)
+        rows.append((method, L, seconds, hw, spec_bytes, gpu_bytes))
+    print()
+    head = f"{'method':>6} {'L':>3} {'ms/frame':>10} {'Mpix/s':>8} {'tables MiB (RGB f32)':>21} {'uploaded MiB (RGBA32F)':>23}"
+    if args.hardware_filter:
+        head += f" {'ms/frame hw filter':>19}"
+    print(head)
+    for method, L, seconds, hw, spec_bytes, gpu_bytes in rows:
+        line = (f"{method:>6} {L:>3} {seconds * 1e3:>10.1f} {args.size ** 2 / seconds / 1e6:>8.2f} "
+                f"{spec_bytes / 2**20:>21.2f} {gpu_bytes / 2**20:>23.2f}")
+        if hw is not None:
+            line += f" {hw * 1e3:>19.1f}"
+        print(line)
+    times = {(r[0], r[1]): r[2] for r in rows}
+    mems = {(r[0], r[1]): r[5] for r in rows}
+
+    if args.no_errors or not args.sunbeam.is_file():
+        if not args.no_errors:
+            print(f"\n(no Sunbeam sample at {args.sunbeam}: equal-error ratio skipped)")
+        return 0
+    print(f"\nErrors on the Sunbeam sample (w-only slice error p95, grid {2 * args.error_half_count + 1}²):")
+    err = sunbeam_errors(args.sunbeam, args.error_half_count)
+    for L, e in err["M"].items():
+        print(f"  M L={L:>2}: {e:.3e}")
+    for L, e in err["B"].items():
+        print(f"  B L={L:>2}: {e:.3e}   (digits lost {err['digits_lost'][L]:.1f})")
+    target = err["M"][2]
+    L_b = equal_error_L(err["B"], target)
+    if L_b is None:
+        print(f"\nMethod B does not reach M L=2's error {target:.3e} up to L = {max(err['B'])}.")
+        return 0
+    b_tables = bake_speed_tables_one(args.half_count, L_b) if L_b not in B_LS else b[L_b]
+    t_b = times.get(("B", L_b)) or frame_time_s(b_tables, L_b, args.size, args.size, args.frames)
+    mem_b = mems.get(("B", L_b)) or texture_bytes(b_tables, L_b)[1]
+    t_m = times[("M", 2)]
+    print(f"\nM at L=2 vs B at L={L_b} (where B first reaches M L=2's error {target:.3e}): "
+          f"time ratio B/M = {t_b / t_m:.2f} ({t_b * 1e3:.1f} ms vs {t_m * 1e3:.1f} ms per frame), "
+          f"memory ratio B/M = {mem_b / mems[('M', 2)]:.1f}")
+    return 0
+
+
+def bake_speed_tables_one(half_count: int, L: int):
+    from precompute.heightfield import finger_nanostructure
+    from precompute.taylor import bake_taylor
+    from precompute.texgrid import TexelGrid
+
+    return bake_taylor(finger_nanostructure(64, 0.1, 1.2, 0.3, seed=1), L=L, grid=TexelGrid(half_count))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
