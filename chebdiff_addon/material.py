@@ -594,7 +594,7 @@ def ensure_diffraction_material(material, images, tables_meta, settings, scene=N
     path, mode = render_path(scene, L)
     for image in images[:L]:
         _prepare_image(image)
-    if hasattr(material, "use_nodes") and not material.use_nodes:
+    if bpy.app.version < (5, 0, 0) and not material.use_nodes:
         material.use_nodes = True
     no_emission_sampling(material)
     tree = material.node_tree

@@ -97,7 +97,7 @@ def ensure_screen_material(material, images, tables_meta, patch, beam, gain: flo
     _, mode = mat.render_path(scene, L)
     for image in images[:L]:
         mat._prepare_image(image)
-    if hasattr(material, "use_nodes") and not material.use_nodes:
+    if bpy.app.version < (5, 0, 0) and not material.use_nodes:
         material.use_nodes = True
     mat.no_emission_sampling(material)
     tree = material.node_tree

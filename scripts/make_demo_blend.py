@@ -104,7 +104,7 @@ def ground_material():
     import bpy
 
     material = bpy.data.materials.new("Ground")
-    if hasattr(material, "use_nodes"):
+    if bpy.app.version < (5, 0, 0):
         material.use_nodes = True
     bsdf = material.node_tree.nodes.get("Principled BSDF")
     bsdf.inputs["Base Color"].default_value = (0.05, 0.05, 0.055, 1.0)
@@ -135,7 +135,7 @@ def dim_world(name: str, value: float = 0.02):
     import bpy
 
     world = bpy.data.worlds.new(name)
-    if hasattr(world, "use_nodes"):
+    if bpy.app.version < (5, 0, 0):
         world.use_nodes = True
     world.node_tree.nodes["Background"].inputs[0].default_value = (value, value, value * 1.1, 1.0)
     return world

@@ -107,7 +107,7 @@ def build_scene(bpy, pkg, tables, engine: str, osl: bool = False, size: int = SI
     scene.view_settings.gamma = 1.0
     world = bpy.data.worlds.new("Black")
     world.color = (0.0, 0.0, 0.0)
-    if hasattr(world, "use_nodes"):
+    if bpy.app.version < (5, 0, 0):
         world.use_nodes = True
     world.node_tree.nodes["Background"].inputs[0].default_value = (0.0, 0.0, 0.0, 1.0)
     scene.world = world
