@@ -19,7 +19,9 @@ Design:
 - Lazy: nothing is compiled or uploaded until the preview is on and a view is drawn.
   GPU batches (world-space positions, normals, tangents from the UV map via
   ``mesh.calc_tangents``) are cached per object and rebuilt when a depsgraph update
-  marks the object dirty; textures are cached per material and dropped when the
+  marks the object dirty (the mesh arrays are read by a one-shot ``bpy.app.timers``
+  callback, since a draw callback may not write ID data; the old batch is drawn
+  until the new one is ready); textures are cached per material and dropped when the
   material or an image changes. Everything is freed when the preview is turned off,
   on file load (``load_pre``) and on :func:`unregister`.
 - In background mode (``bpy.app.background``) :func:`register` does nothing: the
@@ -473,6 +475,9 @@ class _State:
         self.shader = None
         self.shader_failed = False
         self.batches = {}   # object name → {"batch": {mat_index: GPUBatch}, "dirty": bool}
+        self.arrays = {}    # object name → mesh_arrays() result waiting to become batches
+        self.pending = set()  # object names whose arrays the timer rebuilds
+        self.timer_armed = False
         self.textures = {}  # material name → (GPUTexture, Tables) or None
         self.dirty_all = True
         self.warned = set()
@@ -482,7 +487,12 @@ class _State:
         self.shader = None
         self.shader_failed = False
         self.batches.clear()
+        self.arrays.clear()
+        self.pending.clear()
         self.textures.clear()
+        if self.timer_armed and bpy is not None and bpy.app.timers.is_registered(_rebuild_pending):
+            bpy.app.timers.unregister(_rebuild_pending)
+        self.timer_armed = False
         self.dirty_all = True
 
 
@@ -536,27 +546,65 @@ def _texture(material):
     return _state.textures[key]
 
 
-def _object_batches(obj, depsgraph, shader):
-    from gpu_extras.batch import batch_for_shader
-
-    key = obj.name_full
-    entry = _state.batches.get(key)
-    if entry is not None and not entry["dirty"] and not _state.dirty_all:
-        return entry["batch"]
+def object_arrays(obj, depsgraph) -> dict:
+    """:func:`mesh_arrays` of an object's evaluated mesh in world space (main thread, not in
+    a draw callback: calc_tangents and the ngon copy write to ID data)."""
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
         uv_map = None
         for slot in obj.material_slots:
             uv_map = _setting(slot.material, "uv_map", "") or uv_map
-        data = mesh_arrays(mesh, evaluated.matrix_world, uv_map)
+        return mesh_arrays(mesh, evaluated.matrix_world, uv_map)
     finally:
         evaluated.to_mesh_clear()
-    content = {"pos": data["pos"], "nor": data["nor"], "tan": data["tan"]}
-    batches = {k: batch_for_shader(shader, "TRIS", content, indices=tris) for k, tris in data["tris"].items()
-               if len(tris)}
-    _state.batches[key] = {"batch": batches, "dirty": False}
-    return batches
+
+
+def _rebuild_pending():
+    """Timer: mesh arrays of the objects the draw callback found stale (one shot)."""
+    names, _state.pending = _state.pending, set()
+    _state.timer_armed = False
+    if not names or bpy is None:
+        return None
+    try:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    except Exception:
+        return None
+    for name in names:
+        obj = bpy.data.objects.get(name)
+        if obj is None or obj.type != "MESH":
+            continue
+        try:
+            _state.arrays[name] = object_arrays(obj, depsgraph)
+        except Exception as exc:
+            _warn_once(("mesh", name, str(exc)), f"chebdiff viewport: cannot read the mesh of {name}: {exc}")
+    _tag_redraw()
+    return None
+
+
+def _object_batches(obj, shader):
+    """The object's GPU batches per material index, or None while its arrays are rebuilt.
+
+    Arrays come from :func:`_rebuild_pending` (a timer: ID writes are not allowed in a
+    draw callback); a stale batch keeps being drawn until the new arrays arrive."""
+    from gpu_extras.batch import batch_for_shader
+
+    key = obj.name_full
+    entry = _state.batches.get(key)
+    arrays = _state.arrays.pop(key, None)
+    if arrays is not None:
+        content = {"pos": arrays["pos"], "nor": arrays["nor"], "tan": arrays["tan"]}
+        batches = {k: batch_for_shader(shader, "TRIS", content, indices=tris)
+                   for k, tris in arrays["tris"].items() if len(tris)}
+        entry = _state.batches[key] = {"batch": batches, "dirty": key in _state.pending}
+    if entry is None or entry["dirty"] or _state.dirty_all:
+        if entry is not None:
+            entry["dirty"] = False
+        _state.pending.add(key)
+        if not _state.timer_armed:
+            _state.timer_armed = True
+            bpy.app.timers.register(_rebuild_pending, first_interval=0.0)
+    return entry["batch"] if entry is not None else None
 
 
 def _diffraction_materials(obj):
@@ -597,7 +645,6 @@ def _draw_preview(context, scene):
     shader = _shader()
     if shader is None:
         return
-    depsgraph = context.evaluated_depsgraph_get()
     view_projection = region_data.perspective_matrix
     view_inverse = region_data.view_matrix.inverted()
     if region_data.is_perspective:
@@ -628,7 +675,9 @@ def _draw_preview(context, scene):
         matrix = working_matrix()
         ubos = []  # alive until the draws are done
         for obj, materials in work:
-            batches = _object_batches(obj, depsgraph, shader)
+            batches = _object_batches(obj, shader)
+            if batches is None:
+                continue
             for index, material, (texture, tables) in materials:
                 batch = batches.get(index)
                 if batch is None:

@@ -512,6 +512,25 @@ def test_mesh_arrays_world_space(bpy_viewport):
         bpy.data.meshes.remove(mesh)
 
 
+def test_object_arrays_evaluated_world_space(bpy_viewport):
+    """What the rebuild timer reads: the evaluated mesh of an object, in world space."""
+    bpy, vp = bpy_viewport
+    mesh = _plane(bpy, lambda p: (p[0], p[1]), name="chebdiff_object_plane")
+    obj = bpy.data.objects.new("chebdiff_object_plane", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    try:
+        obj.rotation_euler = (0.0, 0.0, np.pi / 2)
+        obj.location = (0.0, 0.0, 5.0)
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        depsgraph.update()
+        data = vp.object_arrays(obj, depsgraph)
+        np.testing.assert_allclose(data["tan"][:, :3], np.tile([0, 1, 0], (4, 1)), atol=1e-5)
+        np.testing.assert_allclose(data["pos"][:, 2], 5.0, atol=1e-6)
+    finally:
+        bpy.data.objects.remove(obj)
+        bpy.data.meshes.remove(mesh)
+
+
 def test_mesh_arrays_ngon_and_no_uv(bpy_viewport):
     bpy, vp = bpy_viewport
     ring = [(np.cos(a), np.sin(a), 0.0) for a in np.linspace(0, 2 * np.pi, 7)[:-1]]
