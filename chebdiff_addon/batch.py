@@ -186,10 +186,31 @@ def _cli(argv) -> int:
     return main(argv)
 
 
-def register():
+def _unregister_at_exit():
     global _handle
+    if _handle is not None:
+        try:
+            bpy.utils.unregister_cli_command(_handle)
+        except Exception:
+            pass
+        _handle = None
+
+
+_exit_hook = False
+
+
+def register():
+    global _handle, _exit_hook
     if hasattr(bpy.utils, "register_cli_command"):  # Blender 4.2+
         _handle = bpy.utils.register_cli_command("chebdiff", _cli)
+        if not bpy.app.binary_path and not _exit_hook:
+            # bpy as a Python module (no Blender binary): bpy 4.2 crashes at interpreter exit
+            # while a CLI command is still registered, so drop it first (atexit runs last-in
+            # first-out, i.e. before bpy's own teardown). Inside Blender nothing changes.
+            import atexit
+
+            atexit.register(_unregister_at_exit)
+            _exit_hook = True
 
 
 def unregister():

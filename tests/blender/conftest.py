@@ -109,3 +109,25 @@ def empty_scene(extension, bpy_module):
     if ADDON_MODULE not in bpy.context.preferences.addons:
         enable_addon()
     yield sys.modules[ADDON_MODULE]
+
+
+# bpy as a Python module before 5.0 (seen with bpy 4.2.23) segfaults when the interpreter
+# exits after an add-on registered a property with a Python update/poll callback (it does
+# even after unregistering; a plain Blender is unaffected). The tests have all run and been
+# reported by then, so leave with pytest's own exit status before that teardown.
+_EXIT_STATUS = [0]
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT_STATUS[0] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    bpy = sys.modules.get("bpy")
+    if bpy is None or tuple(bpy.app.version) >= (5, 0, 0):
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    shutil.rmtree(_USER_RESOURCES, ignore_errors=True)
+    os._exit(_EXIT_STATUS[0])

@@ -23,6 +23,10 @@ assert result == {"FINISHED"}, result
 batch = importlib.import_module("bl_ext.user_default.chebdiff.chebdiff_addon.batch")
 code = batch.main(json.loads(sys.argv[2]))
 sys.stdout.flush()
+sys.stderr.flush()
+if bpy.app.version < (5, 0, 0):  # bpy-module 4.2 segfaults at exit after add-ons with callbacks
+    import os
+    os._exit(code)
 sys.exit(code)
 """
 
