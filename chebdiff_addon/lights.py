@@ -61,7 +61,7 @@ def light_objects(settings, count: int | None = None) -> list:
         else:
             for base in (0, 1):
                 names = [f"light_{i}" for i in range(base, base + MAX_LIGHTS)]
-                if any(hasattr(settings, n) for n in names):
+                if hasattr(settings, names[0]):
                     found = [getattr(settings, n, None) for n in names]
                     break
             if not found:

@@ -191,8 +191,14 @@ def read_exr(path) -> np.ndarray:
     return rgb[::-1]  # EXR rows run top-down; flip so that row 0 is the bottom
 
 
-def expected_pixels(tables, size: int = SIZE, L: int = L_USED, clamp_negative: bool = False) -> np.ndarray:
-    """Tables.evaluate at each pixel centre's exact directions, in Linear Rec.709 × gain."""
+def expected_pixels(tables, size: int = SIZE, L: int = L_USED, clamp_negative: bool = False,
+                    lights=None) -> np.ndarray:
+    """Tables.evaluate at each pixel centre's exact directions, in Linear Rec.709 × gain.
+
+    ``lights``: [(kind, vector, energy, colour)], kind 'SUN' (vector = ωi) or 'POINT'
+    (vector = location; ωi = normalize(location − P), E = energy / (4π d²)); default: the
+    test's unit white sun.
+    """
     location, rotation = camera_pose()
     cam_data_lens, sensor = 18.0, 36.0
     half_width = 0.5 * sensor / cam_data_lens
@@ -207,16 +213,25 @@ def expected_pixels(tables, size: int = SIZE, L: int = L_USED, clamp_negative: b
     points = location + tpar[..., None] * rays
     wv_world = location - points
     wv_world /= np.linalg.norm(wv_world, axis=-1, keepdims=True)
-    wi_world = np.broadcast_to(sun_direction(), wv_world.shape)
     phi = math.radians(ORIENTATION_DEG)
     tangent = np.array([math.cos(phi), math.sin(phi), 0.0])
     bitangent = np.array([-math.sin(phi), math.cos(phi), 0.0])
     normal = np.array([0.0, 0.0, 1.0])
     frame = np.stack([tangent, bitangent, normal])
-    wi = wi_world @ frame.T
     wv = wv_world @ frame.T
-    xyz = tables.evaluate(wi.reshape(-1, 3), wv.reshape(-1, 3), L=L, f0=0.04).reshape(wi.shape)
-    rgb = rec709(xyz) * GAIN
+    rgb = np.zeros_like(wv)
+    for kind, vector, energy, colour in (lights or [("SUN", sun_direction(), 1.0, (1.0, 1.0, 1.0))]):
+        if kind == "SUN":
+            wi_world = np.broadcast_to(np.asarray(vector, dtype=np.float64), wv_world.shape)
+            irradiance = np.full(wv.shape[:-1], float(energy))
+        else:
+            to_light = np.asarray(vector, dtype=np.float64) - points
+            d2 = (to_light**2).sum(axis=-1)
+            wi_world = to_light / np.sqrt(d2)[..., None]
+            irradiance = energy / (4.0 * math.pi * d2)
+        wi = wi_world @ frame.T
+        xyz = tables.evaluate(wi.reshape(-1, 3), wv.reshape(-1, 3), L=L, f0=0.04).reshape(wi.shape)
+        rgb += rec709(xyz) * irradiance[..., None] * np.asarray(colour, dtype=np.float64) * GAIN
     rgb[~hit] = 0.0
     if clamp_negative:
         rgb = np.maximum(rgb, 0.0)
@@ -347,4 +362,27 @@ def test_screen_matches_specification(empty_scene, bpy_module, tables, tmp_path)
     result = compare(pixels, expected)
     print(f"screen: {result}")
     assert result["peak"] > 0.05
+    assert result["ok"], result
+
+
+def test_point_light_and_two_lights(empty_scene, bpy_module, tables, tmp_path):
+    """A coloured point light (ωi = normalize(light − P), E = P/(4πd²)) beside the sun, summed."""
+    bpy = bpy_module
+    material, _, sun = build_scene(bpy, empty_scene, tables, "CYCLES")
+    point_data = bpy.data.lights.new("Point", "POINT")
+    point_data.energy = 60.0
+    point_data.color = (1.0, 0.5, 0.25)
+    point_data.shadow_soft_size = 0.0
+    point = bpy.data.objects.new("Point", point_data)
+    point.location = (0.6, -0.4, 1.3)
+    bpy.context.scene.collection.objects.link(point)
+    material.chebdiff.light_count = 2
+    material.chebdiff.light_2 = point
+    silence_base(material)
+    assert material.node_tree.nodes["Light 1 Is Sun"].outputs[0].default_value == 0.0
+    pixels = render_pixels(bpy, tmp_path / "two.exr")
+    expected = expected_pixels(tables, lights=[("SUN", sun_direction(), 1.0, (1.0, 1.0, 1.0)),
+                                               ("POINT", (0.6, -0.4, 1.3), 60.0, (1.0, 0.5, 0.25))])
+    result = compare(pixels, expected)
+    print(f"two lights: {result}")
     assert result["ok"], result
