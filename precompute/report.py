@@ -43,7 +43,8 @@ DEFAULT_INTERP_RESOLUTIONS = (251, 501, 1001)
 DEFAULT_CONVERGE_TOL = 1e-3
 FIGURE_M_L = (1, 2, 3, 4)
 FIGURE_B_L = (3, 25, 67)
-EVAL_TIMING_PAIRS = 1 << 17
+EVAL_TIMING_PAIRS = 1 << 16
+TIMING_REPEATS = 3
 
 
 # --------------------------------------------------------------------------
@@ -129,9 +130,12 @@ def shader_cost(tables, L: int, wi: np.ndarray, wv: np.ndarray) -> tuple[float, 
         pass
     n = min(len(wi), EVAL_TIMING_PAIRS)
     tables.evaluate(wi[:256], wv[:256], L)  # warm-up
-    start = time.perf_counter()
-    tables.evaluate(wi[:n], wv[:n], L)
-    return (time.perf_counter() - start) * 1e6 / n, "numpy_evaluator_s_per_1e6_lookups"
+    best = math.inf
+    for _ in range(TIMING_REPEATS):  # the least disturbed of a few runs
+        start = time.perf_counter()
+        tables.evaluate(wi[:n], wv[:n], L)
+        best = min(best, time.perf_counter() - start)
+    return best * 1e6 / n, "numpy_evaluator_s_per_1e6_lookups"
 
 
 @dataclass

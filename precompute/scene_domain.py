@@ -15,7 +15,9 @@ side (sampling cameras and lights over the frame range with bpy) stays separate:
 it passes ``scene_uvw(wi, wv)`` of its sampled direction pairs. The w range of a
 texel covers every sampled w whose bilinear footprint touches that texel, is
 dilated to the neighbouring texels (so lookups between samples stay inside) plus a
-margin, and clipped to the range directions can reach. A lookup blends the four
+margin, and clipped to the range directions can reach; texels that no sample's
+footprint reaches get the scene's whole sampled w range (so that directions between
+sparse samples still fall inside, at a cost in accuracy only there). A lookup blends the four
 texels' (w_lo, w_hi) bilinearly, and each of those covers the sample's w, so the
 blend covers it too (:func:`coverage`).
 
@@ -40,6 +42,9 @@ DEFAULT_MARGIN = 0.02
 DEFAULT_W_MARGIN = 0.02
 MIN_EXTENT = 0.05
 DEFAULT_SIZES = (101, 151, 201, 251, 301, 401, 501)
+#: Grid exponents tried for scene-fitted grids: the paper's 5 crowds texels at the specular
+#: centre, which a scene may never look at; 2 spreads them over the cropped extent.
+DEFAULT_EXPONENTS = (5.0, 2.0)
 
 
 @dataclass
@@ -130,16 +135,10 @@ def fit_scene_domain(u, v, w, grid_size: int, margin: float = DEFAULT_MARGIN, w_
     lo = _shift_reduce(lo, dilate, np.minimum)
     hi = _shift_reduce(hi, dilate, np.maximum)
     supported = np.isfinite(lo)
-    # Texels no sample reaches: copy the nearest supported interval (keeps the blend smooth).
-    filled = supported.copy()
-    for _ in range(2 * g):
-        if filled.all():
-            break
-        grow_lo = _shift_reduce(np.where(filled, lo, np.inf), 1, np.minimum)
-        grow_hi = _shift_reduce(np.where(filled, hi, -np.inf), 1, np.maximum)
-        new = ~filled & np.isfinite(grow_lo)
-        lo[new], hi[new] = grow_lo[new], grow_hi[new]
-        filled |= new
+    # Texels no sample reaches get the scene's whole w range: lookups there (between sparse
+    # samples) stay inside at the cost of accuracy only there.
+    lo = np.where(supported, lo, float(w.min()))
+    hi = np.where(supported, hi, float(w.max()))
     lo = lo - w_margin
     hi = np.minimum(hi + w_margin, 0.0)
     s = grid.samples()
@@ -179,6 +178,7 @@ class Config:
     err_max: float
     err_mean: float
     mean_w_width: float = 2.0
+    exponent: float = 5.0
 
 
 @dataclass
@@ -214,7 +214,7 @@ def _errors_by_L(tables, wi, wv, ref, scale, max_L):
 def measure_scene_gain(field, wi, wv, illuminant: str = "E", full_resolution: int = 501,
                        sizes=DEFAULT_SIZES, max_L: int = 8, target_p95: float | None = None,
                        margin: float = DEFAULT_MARGIN, w_margin: float = DEFAULT_W_MARGIN,
-                       eval_wi=None, eval_wv=None, log=None) -> SceneGain:
+                       eval_wi=None, eval_wv=None, exponents=DEFAULT_EXPONENTS, log=None) -> SceneGain:
     """Memory, tables and bake time of scene-fitted tables against the full domain at equal error.
 
     Error: |ΔXYZ| relative to the p99.5 Y of Method BR at the scene's own direction
@@ -242,7 +242,7 @@ def measure_scene_gain(field, wi, wv, illuminant: str = "E", full_resolution: in
     scale = reference_scale(ref)
     tried = []
 
-    def bake_and_measure(kind, size):
+    def bake_and_measure(kind, size, exponent=5.0):
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -250,14 +250,15 @@ def measure_scene_gain(field, wi, wv, illuminant: str = "E", full_resolution: in
                 tables = bake_chebyshev(field, max_L, TexelGrid.from_size(size), illuminant)
                 dom = None
             else:
-                dom = fit_scene_domain(u, v, w, size, margin, w_margin)
+                dom = fit_scene_domain(u, v, w, size, margin, w_margin, exponent=exponent)
                 tables = dom.bake(field, max_L, illuminant)
         bake_s = time.perf_counter() - t0
         errs = _errors_by_L(tables, wi, wv, ref, scale, max_L)
         configs = [Config(kind, size, tables.grid.extent, L, tables.nbytes(4, L), bake_s, *errs[L - 1],
-                          mean_w_width=2.0 if dom is None else dom.mean_w_width) for L in range(1, max_L + 1)]
+                          mean_w_width=2.0 if dom is None else dom.mean_w_width, exponent=tables.grid.exponent)
+                   for L in range(1, max_L + 1)]
         if log:
-            log(f"{kind} {size}²: bake {bake_s:.1f} s, p95 by L " + ", ".join(f"{c.err_p95:.1e}" for c in configs))
+            log(f"{kind} {size}², p = {tables.grid.exponent:g}: bake {bake_s:.1f} s, p95 by L " + ", ".join(f"{c.err_p95:.1e}" for c in configs))
         return configs, dom
 
     base_configs, _ = bake_and_measure("full", full_resolution)
@@ -271,13 +272,13 @@ def measure_scene_gain(field, wi, wv, illuminant: str = "E", full_resolution: in
         baseline = meeting[0] if meeting else base_configs[-1]
     cover = 1.0
     for size in sizes:
-        for kind in ("scene", "full"):
-            if kind == "full" and size == full_resolution:
-                continue
-            configs, dom = bake_and_measure(kind, size)
+        for exponent in exponents:
+            configs, dom = bake_and_measure("scene", size, exponent)
             tried += configs
-            if dom is not None and size == max(sizes):
-                cover = coverage(dom, u, v, w)
+            if size == max(sizes):
+                cover = min(cover, coverage(dom, *scene_uvw(wi, wv)))  # at the error's directions
+        if size != full_resolution:
+            tried += bake_and_measure("full", size)[0]
 
     def cheapest(kind):
         ok = [c for c in tried if c.kind == kind and c.err_p95 <= target_p95]
@@ -308,12 +309,12 @@ def orbit_directions(azimuths: int = 72, elevations=(30.0, 35.0, 40.0, 45.0, 50.
 def synthetic_scene_report(field, illuminant: str = "E", full_resolution: int = 501, sizes=DEFAULT_SIZES,
                            max_L: int = 8, log=None) -> SceneGain:
     """The report's scene study: :func:`orbit_directions` through :func:`measure_scene_gain`."""
-    wi, wv = orbit_directions(seed=0)
+    wi, wv = orbit_directions(azimuths=360, elevations=tuple(np.linspace(30.0, 60.0, 31)), seed=0)
     ewi, ewv = orbit_directions(azimuths=120, elevations=tuple(np.linspace(30.0, 60.0, 13)), seed=1)
     gain = measure_scene_gain(field, wi, wv, illuminant, full_resolution, sizes, max_L, eval_wi=ewi, eval_wv=ewv,
                               log=log)
     gain.description = ("camera orbit at 30–60° elevation, light fixed at 70° elevation, 30° azimuth; fitted to "
-                        "72 azimuths × 7 elevations (±3° jitter), error measured at 120 × 13 other views of the "
+                        "360 azimuths × 31 elevations (±3° jitter), error measured at 120 × 13 other views of the "
                         "same orbit")
     return gain
 
@@ -321,7 +322,7 @@ def synthetic_scene_report(field, illuminant: str = "E", full_resolution: int = 
 def _cfg_cells(c: Config | None) -> list:
     if c is None:
         return ["–"] * 6
-    return [f"{c.resolution}² (E = {c.extent:.2f})", c.L, f"{c.bytes_float32 / 2**20:.2f}", f"{c.bake_s:.1f}",
+    return [f"{c.resolution}² (E = {c.extent:.2f}, p = {c.exponent:g})", c.L, f"{c.bytes_float32 / 2**20:.2f}", f"{c.bake_s:.1f}",
             f"{c.err_p95 * 100:.2g} %", f"{c.mean_w_width:.2f}"]
 
 
@@ -329,8 +330,9 @@ def report_lines(gain: SceneGain) -> list[str]:
     out = ["## Scene-fitted tables (`precompute/scene_domain.py`)", "",
            f"Scene: {gain.description}. {gain.pairs} lit direction pairs for the error; error = p95 of |ΔXYZ| relative to the p99.5 Y "
            f"of Method BR at those pairs. Target: {gain.target_p95 * 100:.2g} % (the paper-domain tables at "
-           f"{gain.baseline.resolution}² with the smallest L within 10 % of their best). The scene-fitted w intervals "
-           f"cover {gain.coverage:.1%} of the sampled (u, v, w).", "",
+           f"{gain.baseline.resolution}² with the smallest L within 10 % of their best). The largest scene-fitted grid's w "
+           f"intervals hold the w of {gain.coverage:.1%} of the error's direction pairs (the rest clamp to the nearest "
+           f"end of the interval).", "",
            "| tables | grid | L | memory f32 (MiB) | bake (s) | error p95 | mean w width |", "|---|---|---|---|---|---|---|"]
     for name, c in (("paper domain, baseline", gain.baseline), ("paper domain, cheapest meeting the target", gain.best_full),
                     ("scene-fitted, cheapest meeting the target", gain.best_scene)):
@@ -350,9 +352,9 @@ def report_lines(gain: SceneGain) -> list[str]:
 def write_csv(gain: SceneGain, path: Path) -> None:
     with open(path, "w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["kind", "resolution", "extent", "L", "bytes_float32", "bake_s", "err_p95", "err_max", "err_mean",
+        writer.writerow(["kind", "resolution", "extent", "exponent", "L", "bytes_float32", "bake_s", "err_p95", "err_max", "err_mean",
                          "mean_w_width", "meets_target"])
         for c in gain.tried:
-            writer.writerow([c.kind, c.resolution, f"{c.extent:.4f}", c.L, c.bytes_float32, f"{c.bake_s:.3f}",
+            writer.writerow([c.kind, c.resolution, f"{c.extent:.4f}", c.exponent, c.L, c.bytes_float32, f"{c.bake_s:.3f}",
                              f"{c.err_p95:.6g}", f"{c.err_max:.6g}", f"{c.err_mean:.6g}", f"{c.mean_w_width:.4f}",
                              c.err_p95 <= gain.target_p95])
