@@ -386,3 +386,41 @@ def test_point_light_and_two_lights(empty_scene, bpy_module, tables, tmp_path):
     result = compare(pixels, expected)
     print(f"two lights: {result}")
     assert result["ok"], result
+
+
+@pytest.fixture(scope="module")
+def variant_tables(extension):
+    """Method B (Taylor, L = 5) and Method M with the per-texel 'reachable' w domain."""
+    import importlib
+
+    heightfield = importlib.import_module(extension.__name__ + ".precompute.heightfield")
+    chebyshev = importlib.import_module(extension.__name__ + ".precompute.chebyshev")
+    taylor = importlib.import_module(extension.__name__ + ".precompute.taylor")
+    texgrid = importlib.import_module(extension.__name__ + ".precompute.texgrid")
+    field = heightfield.finger_nanostructure(64, 0.1, height_um=0.08)
+    grid = texgrid.TexelGrid.from_size(51)
+    return {
+        "taylor": taylor.bake_taylor(field, 5, grid),
+        "reachable": chebyshev.bake_chebyshev(field, max_L=8, grid=grid, domain="reachable"),
+    }
+
+
+@pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
+@pytest.mark.parametrize("variant", ["taylor", "reachable"])
+def test_method_and_domain_variants(variant, osl, empty_scene, bpy_module, variant_tables, tmp_path):
+    bpy = bpy_module
+    tables = variant_tables[variant]
+    L = min(L_USED, tables.count)
+    material, _, _ = build_scene(bpy, empty_scene, tables, "CYCLES", osl=osl)
+    material.chebdiff.L = L
+    silence_base(material)
+    if variant == "reachable":
+        assert any(n.bl_idname == "ShaderNodeTexImage" and n.image.name.endswith(".domain")
+                   for tree in [material.node_tree] + [g for g in bpy.data.node_groups]
+                   for n in tree.nodes)
+    pixels = render_pixels(bpy, tmp_path / f"{variant}.exr")
+    expected = expected_pixels(tables, L=L)
+    result = compare(pixels, expected)
+    print(f"{variant}/{'osl' if osl else 'nodes'}: {result}")
+    assert result["peak"] > 0.05
+    assert result["ok"], result
