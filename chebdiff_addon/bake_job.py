@@ -263,10 +263,11 @@ def apply_tables(material: bpy.types.Material, tables: Tables, build: bool = Tru
     """
     previous = table_images.tables_record(material)
     images = table_images.write_table_images(material.name, tables)
-    if previous:  # a renamed material: drop images of the old name
-        old = set(previous.get("images", [])) | {previous.get("domain_image") or ""}
-        table_images.remove_table_images(material.name, keep={i.name for i in images},
-                                         names=old - {i.name for i in images})
+    if previous:  # a renamed or duplicated material: drop images of the old name nobody else uses
+        new_names = {i.name for i in images}
+        keep = new_names | table_images.images_used_by_other_materials(material.name)
+        table_images.remove_table_images(material.name, keep=keep,
+                                         names=table_images.record_image_names(previous) - keep)
     material[table_images.TABLES_PROPERTY] = images[0][table_images.TABLES_PROPERTY]
     s = material.chebdiff
     s.status = 'DONE'

@@ -362,7 +362,7 @@ class CHEBDIFF_OT_remove_skin(bpy.types.Operator):
             for name in sorted(removed):
                 material = bpy.data.materials.get(name)
                 if material is not None and material.users == 0 and name not in bake_job.ACTIVE_JOBS:
-                    table_images.remove_table_images(name)
+                    table_images.remove_material_images(material)
                     bpy.data.materials.remove(material)
                     deleted += 1
         if not removed:

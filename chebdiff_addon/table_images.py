@@ -22,6 +22,7 @@ changed; see _write_image), and removes surplus ones, so no orphan datablocks pi
 from __future__ import annotations
 
 import json
+import re
 
 import bpy
 import numpy as np
@@ -35,8 +36,20 @@ SCALE_PROPERTY = "chebdiff_scale"
 FORMAT_VERSION = 1
 
 
+#: Longest datablock name Blender 4.2 keeps (MAX_ID_NAME - 2, in UTF-8 bytes); longer ones are cut.
+MAX_NAME_BYTES = 63
+
+
 def image_prefix(material_name: str) -> str:
-    return f"chebdiff.{material_name}."
+    """``chebdiff.<material>.``; shortened with a hash when the names would be too long."""
+    prefix = f"chebdiff.{material_name}."
+    if len((prefix + "domain").encode("utf-8")) <= MAX_NAME_BYTES:
+        return prefix
+    import hashlib
+
+    digest = hashlib.sha1(material_name.encode("utf-8")).hexdigest()[:8]
+    short = material_name.encode("utf-8")[:36].decode("utf-8", "ignore")
+    return f"chebdiff.{short}~{digest}."
 
 
 def table_image_name(material_name: str, m: int) -> str:
@@ -133,12 +146,39 @@ def write_table_images(material_name: str, tables: Tables) -> list[bpy.types.Ima
 def remove_table_images(material_name: str, keep: set[str] = frozenset(), names=()) -> int:
     """Remove this material's table images except ``keep`` (plus any listed ``names``)."""
     prefix = image_prefix(material_name)
+    own = re.compile(re.escape(prefix) + r"(T\d{2,}|domain)")  # not "chebdiff.Skin.001.T00" for "Skin"
     doomed = [image for image in bpy.data.images
               if image.name not in keep and (image.name in names or (
-                  image.name.startswith(prefix) and INDEX_PROPERTY in image))]
+                  own.fullmatch(image.name) and INDEX_PROPERTY in image))]
     for image in doomed:
         bpy.data.images.remove(image)
     return len(doomed)
+
+
+def record_image_names(record: dict | None) -> set[str]:
+    if not record:
+        return set()
+    return set(record.get("images", [])) | ({record["domain_image"]} if record.get("domain_image") else set())
+
+
+def images_used_by_other_materials(material_name: str) -> set[str]:
+    """Table images named in the records of other materials (e.g. a duplicated material)."""
+    used = set()
+    for other in bpy.data.materials:
+        if other.name != material_name and TABLES_PROPERTY in other:
+            try:
+                used |= record_image_names(json.loads(other[TABLES_PROPERTY]))
+            except (TypeError, ValueError):
+                pass
+    return used
+
+
+def remove_material_images(material: bpy.types.Material) -> int:
+    """Remove the material's table images (its own and those its record names), unless
+    another material's record still uses them."""
+    keep = images_used_by_other_materials(material.name)
+    names = record_image_names(tables_record(material)) - keep
+    return remove_table_images(material.name, keep=keep, names=names)
 
 
 def tables_record(material: bpy.types.Material) -> dict | None:

@@ -301,3 +301,27 @@ def test_apply_and_remove_skin(empty_scene, bpy_module):
     assert plane.active_material is None and cube.active_material is None
     assert "Diffraction Skin" not in bpy.data.materials
     assert _chebdiff_images(bpy, "Diffraction Skin") == []
+
+
+def test_duplicated_renamed_and_long_named_materials(empty_scene, bpy_module, baked):
+    bpy = bpy_module
+    obj, material = baked
+    duplicate = material.copy()  # "Skin.001", still naming Skin's images in its record
+    assert duplicate.name == "Skin.001"
+    assert bpy.ops.chebdiff.bake(material="Skin.001") == {'FINISHED'}
+    assert _chebdiff_images(bpy) == ["chebdiff.Skin.001.T00", "chebdiff.Skin.001.T01",
+                                     "chebdiff.Skin.T00", "chebdiff.Skin.T01"]
+    assert bpy.ops.chebdiff.bake(material="Skin") == {'FINISHED'}  # must not touch Skin.001's images
+    assert len(_chebdiff_images(bpy)) == 4
+    material.name = "Renamed"
+    assert bpy.ops.chebdiff.bake(material="Renamed") == {'FINISHED'}
+    names = sorted(i.name for i in bpy.data.images if i.name.startswith("chebdiff."))
+    assert names == ["chebdiff.Renamed.T00", "chebdiff.Renamed.T01", "chebdiff.Skin.001.T00", "chebdiff.Skin.001.T01"]
+    long_name = "A rather long material name for a diffraction skin, sixty"
+    material.name = long_name
+    for _ in range(2):
+        assert bpy.ops.chebdiff.bake(material=long_name) == {'FINISHED'}
+    record = json.loads(material["chebdiff_tables"])
+    assert all(bpy.data.images.get(name) is not None for name in record["images"])
+    assert len([i for i in bpy.data.images if i.name.startswith("chebdiff.")]) == 4
+    assert empty_scene.chebdiff_addon.table_images.read_tables(material) is not None
