@@ -699,3 +699,89 @@ def update_material_settings(material, scene=None) -> None:
     nodes[ORIENT_SIN].outputs[0].default_value = math.sin(angle)
     if settings is not None and PRINCIPLED in nodes:
         nodes[PRINCIPLED].inputs["Base Color"].default_value = _base_colour(settings)
+
+
+# --------------------------------------------------------------------------- keeping the path current
+
+def _stale(material, scene) -> bool:
+    """True when a material's build no longer fits the scene (engine/OSL switched, light type changed)."""
+    info = build_info(material)
+    if info is None:
+        return False
+    if tuple(render_path(scene, int(info["L"]))) != (info["path"], info["mode"]):
+        return True
+    for name, was_sun in zip(info["lights"], info["suns"]):
+        obj = bpy.data.objects.get(name) if name else None
+        if lights.is_light(obj) and (obj.data.type == "SUN") != bool(was_sun):
+            return True
+    return False
+
+
+def refresh_scene_materials(scene) -> int:
+    """Rebuild the Diffraction materials of ``scene`` whose render path or light types are stale.
+
+    Called by a depsgraph handler (so switching Cycles ↔ EEVEE or toggling OSL picks the
+    right path before the next render) and usable by hand; returns the number rebuilt.
+    """
+    used = set()
+    for obj in scene.objects:
+        for slot in getattr(obj, "material_slots", ()):
+            if slot.material is not None:
+                used.add(slot.material.name)
+    rebuilt = 0
+    for name in used:
+        material = bpy.data.materials.get(name)
+        if material is None:
+            continue
+        if material.node_tree is not None and BUILD_KEY in material.node_tree and _stale(material, scene):
+            update_material_settings(material, scene)
+            rebuilt += 1
+        elif "chebdiff_screen" in material:
+            from . import screen
+
+            rebuilt += int(screen.refresh_screen_material(material, scene))
+    return rebuilt
+
+
+_STATE: dict = {}
+
+
+def _scene_state(scene):
+    return (scene.render.engine, bool(getattr(getattr(scene, "cycles", None), "shading_system", False)),
+            tuple(o.data.type for o in scene.objects if o.type == "LIGHT" and o.data is not None))
+
+
+def _on_depsgraph_update(scene, depsgraph=None):
+    try:
+        if hasattr(bpy.app, "is_job_running") and bpy.app.is_job_running("RENDER"):
+            return
+        state = _scene_state(scene)
+        if _STATE.get(scene.name_full if hasattr(scene, "name_full") else scene.name) == state:
+            return
+        _STATE[scene.name_full if hasattr(scene, "name_full") else scene.name] = state
+        refresh_scene_materials(scene)
+    except Exception as exc:  # noqa: BLE001 (a handler must never break Blender)
+        print(f"chebdiff: material refresh skipped: {exc}")
+
+
+def _on_load(*_args):
+    _STATE.clear()
+
+
+def register():
+    from bpy.app.handlers import persistent
+
+    global _persistent_update, _persistent_load
+    _persistent_update = persistent(_on_depsgraph_update)
+    _persistent_load = persistent(_on_load)
+    bpy.app.handlers.depsgraph_update_post.append(_persistent_update)
+    bpy.app.handlers.load_post.append(_persistent_load)
+
+
+def unregister():
+    for handlers, name in ((bpy.app.handlers.depsgraph_update_post, "_persistent_update"),
+                           (bpy.app.handlers.load_post, "_persistent_load")):
+        fn = globals().get(name)
+        if fn is not None and fn in handlers:
+            handlers.remove(fn)
+    _STATE.clear()

@@ -171,3 +171,23 @@ def make_lab_setup(scene, images, tables_meta, origin=(0.0, 0.0, 0.0), incidence
     screen.data.materials.append(material)
     ensure_screen_material(material, images, tables_meta, patch, beam, gain=gain, L=L, scene=scene)
     return patch, beam, screen, material
+
+
+def refresh_screen_material(material, scene) -> bool:
+    """Rebuild a Diffraction Screen whose lookup mode no longer fits the scene's engine."""
+    record = json.loads(material.get(SCREEN_KEY, "null") or "null")
+    if not record:
+        return False
+    _, mode = mat.render_path(scene, int(record["L"]))
+    if mode == record["mode"]:
+        return False
+    images = [bpy.data.images.get(name) for name in record["images"]]
+    if any(image is None for image in images):
+        return False
+    nodes = material.node_tree.nodes
+    gain = nodes[mat.GAIN].outputs[0].default_value if mat.GAIN in nodes else 1000.0
+    f0 = nodes[mat.F0].outputs[0].default_value if mat.F0 in nodes else 0.04
+    meta = dict(record["meta"])
+    ensure_screen_material(material, images, meta, bpy.data.objects.get(record["patch"]),
+                           bpy.data.objects.get(record["beam"]), gain=gain, f0=f0, L=record["L"], scene=scene)
+    return True

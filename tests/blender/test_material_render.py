@@ -424,3 +424,27 @@ def test_method_and_domain_variants(variant, osl, empty_scene, bpy_module, varia
     print(f"{variant}/{'osl' if osl else 'nodes'}: {result}")
     assert result["peak"] > 0.05
     assert result["ok"], result
+
+
+def test_switching_engine_rebuilds_the_right_path(empty_scene, bpy_module, tables):
+    """Cycles SVM → OSL → EEVEE: a depsgraph handler rebuilds the material for the new path."""
+    bpy = bpy_module
+    material, _, sun = build_scene(bpy, empty_scene, tables, "CYCLES", size=8)
+    scene = bpy.context.scene
+
+    def kinds():
+        nodes = list(material.node_tree.nodes)
+        groups = [n.node_tree for n in nodes if n.bl_idname == "ShaderNodeGroup" and n.node_tree]
+        interp = {n.interpolation for g in groups for n in g.nodes if n.bl_idname == "ShaderNodeTexImage"}
+        return any(n.bl_idname == "ShaderNodeScript" for n in nodes), interp
+
+    assert kinds() == (False, {"Linear"})
+    scene.cycles.shading_system = True
+    bpy.context.view_layer.update()
+    assert kinds()[0] is True
+    scene.render.engine = eevee_engine(bpy)
+    bpy.context.view_layer.update()
+    assert kinds() == (False, {"Closest"})
+    sun.data.type = "POINT"
+    bpy.context.view_layer.update()
+    assert material.node_tree.nodes["Light 0 Is Sun"].outputs[0].default_value == 0.0
