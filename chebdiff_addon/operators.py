@@ -263,6 +263,10 @@ class CHEBDIFF_OT_apply_skin(bpy.types.Operator):
         for obj in objects:
             assign_material(obj, material)
         names = ", ".join(o.name for o in objects)
+        no_uv = [o.name for o in objects if o.type == 'MESH' and len(o.data.uv_layers) == 0]
+        if no_uv:
+            self.report({'WARNING'}, f"{', '.join(no_uv)}: no UV map; the nanostructure is oriented by the UV "
+                                     "tangent, so add one (UV > Unwrap or Smart UV Project)")
         if has_tables(material):
             try:
                 bake_job.build_material(material)

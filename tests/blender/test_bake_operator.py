@@ -107,7 +107,8 @@ def test_rebake_updates_images_in_place(empty_scene, bpy_module, baked):
     obj, material = baked
     pointers = {name: bpy.data.images[name].as_pointer() for name in _chebdiff_images(bpy)}
     material.chebdiff.resolution = 31
-    assert bpy.ops.chebdiff.bake(material="Skin") == {'FINISHED'}
+    # INVOKE (what a UI button does) runs synchronously in background mode
+    assert bpy.ops.chebdiff.bake('INVOKE_DEFAULT', material="Skin") == {'FINISHED'}
     assert _chebdiff_images(bpy) == sorted(pointers)
     reference = _reference_tables(empty_scene, material)
     for name, pointer in pointers.items():
