@@ -83,3 +83,46 @@ def test_saved_file_renders_without_the_extension(case, empty_scene, bpy_module,
     print(f"{case}: peak {np.abs(here).max():.4f}, max |here − there| {np.abs(here - there).max():.3g}")
     assert np.abs(here).max() > 0.05
     assert np.array_equal(here, there), float(np.abs(here - there).max())
+
+
+DEMO_CHILD = r"""
+import json, sys
+import bpy
+import numpy as np
+path, out = sys.argv[1], sys.argv[2]
+bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
+result = {"enabled": [m for m in bpy.context.preferences.addons.keys() if "chebdiff" in m]}
+for name in ("Snake", "Lab"):
+    scene = bpy.data.scenes[name]
+    scene.render.resolution_x, scene.render.resolution_y = 80, 60
+    scene.cycles.samples = 4
+    scene.frame_set(30 if name == "Snake" else 1)
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.filepath = out + name + ".exr"
+    bpy.ops.render.render(write_still=True, scene=name)
+    image = bpy.data.images.load(scene.render.filepath)
+    pixels = np.array(image.pixels[:]).reshape(-1, 4)[:, :3]
+    chroma = pixels.max(axis=1) - pixels.min(axis=1)
+    result[name] = {"max": float(pixels.max()), "chroma_p99": float(np.quantile(chroma, 0.99))}
+print("CHILD_RESULT " + json.dumps(result))
+"""
+
+
+def test_committed_demo_blend_renders_without_the_extension(tmp_path):
+    """demo.blend (committed, < 5 MB) renders colourful diffraction on a Blender without chebdiff."""
+    demo = Path(__file__).resolve().parents[2] / "demo.blend"
+    assert demo.is_file(), "run scripts/make_demo_blend.py"
+    assert demo.stat().st_size < 5e6
+    env = dict(os.environ, BLENDER_USER_RESOURCES=tempfile.mkdtemp(prefix="chebdiff-no-extension-"))
+    script = tmp_path / "demo_child.py"
+    script.write_text(DEMO_CHILD)
+    proc = subprocess.run([sys.executable, str(script), str(demo), str(tmp_path / "demo_")], env=env,
+                          cwd=str(tmp_path), capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    line = next(l for l in proc.stdout.splitlines() if l.startswith("CHILD_RESULT "))
+    result = json.loads(line[len("CHILD_RESULT "):])
+    print(f"demo.blend: {result}")
+    assert result["enabled"] == []
+    for name in ("Snake", "Lab"):
+        assert result[name]["max"] > 0.2, result
+        assert result[name]["chroma_p99"] > 0.05, result  # saturated colours, not grey or black
