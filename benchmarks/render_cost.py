@@ -73,10 +73,10 @@ def main(argv=None) -> int:
     skin = bpy.data.materials[make_demo_blend.SKIN]
     results = {"samples": args.samples, "resolution": [args.width, args.height], "frame": args.frame,
                "threads": os.cpu_count()}
-    views = {"demo": None, "closeup": ((-1.55, -0.55, 0.42), (-1.2, -0.2, 0.08))}
+    views = {"demo": None, "closeup": ((-1.2, 0.12, 0.5), (-1.2, 0.3, 0.1))}
     camera = scene.camera
     for view, pose in views.items():
-        if pose is not None:  # the snake's head filling the frame: the skin's worst case
+        if pose is not None:  # the body filling most of the frame: the skin's worst case
             camera.animation_data_clear()
             camera.location = pose[0]
             make_demo_blend.look_at(camera, pose[1])

@@ -108,7 +108,9 @@ def ground_material():
         material.use_nodes = True
     bsdf = material.node_tree.nodes.get("Principled BSDF")
     bsdf.inputs["Base Color"].default_value = (0.05, 0.05, 0.055, 1.0)
-    bsdf.inputs["Roughness"].default_value = 0.8
+    bsdf.inputs["Roughness"].default_value = 0.9
+    if "Specular IOR Level" in bsdf.inputs:  # a matte ground: no glossy path to the bright lobes
+        bsdf.inputs["Specular IOR Level"].default_value = 0.0
     return material
 
 
@@ -156,6 +158,9 @@ def build_snake_scene(pkg, scene, resolution: int, max_L: int, L: int, field_siz
     configure_render(scene)
     scene.world = dim_world("Snake World")
     snake = bpy.data.objects.new("Snake", snake_mesh())
+    # Diffuse rays do not see the snake: its diffraction highlights are tiny, very bright
+    # emitters that a low-sample render would scatter over the ground as fireflies.
+    snake.visible_diffuse = False
     scene.collection.objects.link(snake)
     ground_mesh = bpy.data.meshes.new("Ground")
     g = 6.0
