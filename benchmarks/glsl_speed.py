@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import math
+import os
 import statistics
 import sys
 import time
@@ -85,8 +86,9 @@ def frame_directions(width: int, height: int, theta_i_deg: float = 30.0, theta_v
     return wi.astype(np.float32), wv.astype(np.float32)
 
 
-def time_frames(evaluator, frames: int = 5) -> float:
-    """Median seconds per frame (after one warm-up), glFinish around each."""
+def time_frames(evaluator, frames: int = 5, stats: dict | None = None) -> float:
+    """Median seconds per frame (after one warm-up), glFinish around each (``stats``
+    receives the minimum too: on a shared machine it is the less disturbed figure)."""
     ctx = evaluator.ctx
     evaluator.draw()
     ctx.finish()
@@ -97,11 +99,14 @@ def time_frames(evaluator, frames: int = 5) -> float:
         evaluator.draw()
         ctx.finish()
         times.append(time.perf_counter() - start)
+    if stats is not None:
+        stats["min"] = min(times)
+        stats["median"] = statistics.median(times)
     return statistics.median(times)
 
 
 def frame_time_s(tables, L: int, width: int = 1024, height: int = 1024, frames: int = 5,
-                 hardware_filter: bool = False) -> float:
+                 hardware_filter: bool = False, stats: dict | None = None) -> float:
     """Median GLSL seconds per width×height frame for L of these tables."""
     H = _harness()
     ev = H.GlslEvaluator(context(), tables, hardware_filter=hardware_filter)
@@ -109,8 +114,7 @@ def frame_time_s(tables, L: int, width: int = 1024, height: int = 1024, frames: 
         wi, wv = frame_directions(width, height)
         ev.set_inputs(wi, wv)
         ev.set_params(L)
-        out_check = None
-        seconds = time_frames(ev, frames)
+        seconds = time_frames(ev, frames, stats)
         out_check = ev.read()
         if not np.isfinite(out_check).all():
             raise RuntimeError("non-finite pixels in the benchmark frame")
@@ -126,7 +130,13 @@ def texture_bytes(tables, L: int) -> tuple[int, int]:
     return tables.nbytes(4, L), (L + domain) * texels * 4 * 4
 
 
-def bake_speed_tables(half_count: int):
+def bake_speed_tables(half_count: int, cache: Path | None = None):
+    """The timed tables; ``cache`` (a pickle file) skips the bakes on a second run."""
+    import pickle
+
+    if cache is not None and cache.is_file():
+        with open(cache, "rb") as fh:
+            return pickle.load(fh)
     from precompute.chebyshev import bake_chebyshev
     from precompute.heightfield import finger_nanostructure
     from precompute.taylor import bake_taylor
@@ -138,6 +148,9 @@ def bake_speed_tables(half_count: int):
         warnings.simplefilter("ignore")
         m = bake_chebyshev(field, max_L=max(M_LS), grid=grid)
         b = {L: bake_taylor(field, L=L, grid=grid) for L in B_LS}
+    if cache is not None:
+        with open(cache, "wb") as fh:
+            pickle.dump((m, b), fh)
     return m, b
 
 
@@ -197,6 +210,8 @@ def main(argv=None) -> int:
     parser.add_argument("--sunbeam", type=Path, default=SUNBEAM)
     parser.add_argument("--no-errors", action="store_true", help="skip the Sunbeam error figures")
     parser.add_argument("--hardware-filter", action="store_true", help="also time CHEBDIFF_HARDWARE_FILTER")
+    parser.add_argument("--cache", type=Path, default=None,
+                        help="pickle file for the timed tables (reused when present; e.g. /tmp/glsl_speed_tables.pkl)")
     args = parser.parse_args(argv)
 
     try:
@@ -204,24 +219,29 @@ def main(argv=None) -> int:
     except Exception as exc:
         print(f"no OpenGL context through EGL: {exc}")
         return 1
+    load = ""
+    if hasattr(os, "getloadavg"):
+        load = f"; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
     print(f"OpenGL: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}); frame {args.size}×{args.size}, "
-          f"median of {args.frames} frames")
+          f"median of {args.frames} frames{load}")
     t0 = time.perf_counter()
-    m, b = bake_speed_tables(args.half_count)
+    m, b = bake_speed_tables(args.half_count, args.cache)
     print(f"bakes for timing (finger field 64², grid {m.grid.size}²): {time.perf_counter() - t0:.1f} s")
     rows = []
     for method, L, tables in [("M", L, m) for L in M_LS] + [("B", L, b[L]) for L in B_LS]:
-        seconds = frame_time_s(tables, L, args.size, args.size, args.frames)
+        stats = {}
+        seconds = frame_time_s(tables, L, args.size, args.size, args.frames, stats=stats)
         hw = frame_time_s(tables, L, args.size, args.size, args.frames, True) if args.hardware_filter else None
         spec_bytes, gpu_bytes = texture_bytes(tables, L)
-        rows.append((method, L, seconds, hw, spec_bytes, gpu_bytes))
+        rows.append((method, L, seconds, hw, spec_bytes, gpu_bytes, stats["min"]))
     print()
-    head = f"{'method':>6} {'L':>3} {'ms/frame':>10} {'Mpix/s':>8} {'tables MiB (RGB f32)':>21} {'uploaded MiB (RGBA32F)':>23}"
+    head = (f"{'method':>6} {'L':>3} {'ms/frame':>10} {'min ms':>8} {'Mpix/s':>8} {'tables MiB (RGB f32)':>21} "
+            f"{'uploaded MiB (RGBA32F)':>23}")
     if args.hardware_filter:
         head += f" {'ms/frame hw filter':>19}"
     print(head)
-    for method, L, seconds, hw, spec_bytes, gpu_bytes in rows:
-        line = (f"{method:>6} {L:>3} {seconds * 1e3:>10.1f} {args.size ** 2 / seconds / 1e6:>8.2f} "
+    for method, L, seconds, hw, spec_bytes, gpu_bytes, fastest in rows:
+        line = (f"{method:>6} {L:>3} {seconds * 1e3:>10.1f} {fastest * 1e3:>8.1f} {args.size ** 2 / seconds / 1e6:>8.2f} "
                 f"{spec_bytes / 2**20:>21.2f} {gpu_bytes / 2**20:>23.2f}")
         if hw is not None:
             line += f" {hw * 1e3:>19.1f}"

@@ -35,12 +35,19 @@
  *
  * Filtering. By default the bilinear filter is done in the shader with four texelFetch
  * per table, in float32 arithmetic, exactly as texgrid.bilinear_lookup does; the sampler's
- * own filter mode does not matter then. Hardware filtering (#define CHEBDIFF_HARDWARE_FILTER
- * before this file, sampler GL_LINEAR) is one fetch per table but GPUs compute the
- * bilinear weights in fixed point (8 bits of sub-texel position on NVIDIA, AMD, Intel and
- * llvmpipe's fast path), which near the sharp diffraction peaks costs about 1e-2 relative
- * instead of 1e-6: the manual filter is what the Blender viewport uses and what the tests
- * check to 1e-3.
+ * own filter mode does not matter then (the Blender viewport uses this path). Hardware
+ * filtering (#define CHEBDIFF_HARDWARE_FILTER before this file, sampler GL_LINEAR) is one
+ * fetch per table, but many GPUs compute the bilinear weights in fixed point (NVIDIA
+ * documents 8 fractional bits). Emulating 8-bit weights in the evaluator on the test
+ * tables gives up to 7e-3 relative error (p99 1.7e-3 on a 101² grid, 4e-4 on 501²) near
+ * the sharp diffraction lobes, above the 1e-3 target. Mesa llvmpipe filters RGBA32F
+ * with float weights (measured weight error 9e-8 by tests/test_glsl.py), so there both
+ * paths agree with the evaluator to ~4e-5.
+ *
+ * Texel coordinates. The continuous coordinate x ∈ [0, 2N] is never formed in one float:
+ * its integer part and fraction are split exactly (chebdiff_axis), near the grid's edge
+ * from the distance to the edge, so the bilinear weights keep float32's relative
+ * precision everywhere (ulp(2N) would otherwise be ~1e-5 texel).
  *
  * No NaN or Inf for any input: below the horizon (n·ω ≤ 0) and for non-finite inputs the
  * result is 0; denominators are floored at ε = 1e-4 (geometry.GRAZING_EPS) as in the
