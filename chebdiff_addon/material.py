@@ -656,6 +656,16 @@ def ensure_diffraction_material(material, images, tables_meta, settings, scene=N
         "suns": [bool(o is not None and o.data.type == "SUN") for o in found_lights],
         "uv_map": uv_map,
     })
+    remove_unused_groups()
+
+
+def remove_unused_groups() -> int:
+    """Drop ``chebdiff Diffraction`` groups no material uses any more (e.g. after a re-bake)."""
+    doomed = [g for g in bpy.data.node_groups
+              if g.name.startswith(DIFFRACTION_GROUP) and GROUP_KEY in g and g.users == 0]
+    for group in doomed:
+        bpy.data.node_groups.remove(group)
+    return len(doomed)
 
 
 def build_info(material) -> dict | None:

@@ -125,6 +125,7 @@ def ensure_screen_material(material, images, tables_meta, patch, beam, gain: flo
         "images": [im.name for im in images], "meta": meta, "L": L, "mode": mode,
         "patch": patch.name if patch is not None else "", "beam": beam.name if beam is not None else "",
     })
+    mat.remove_unused_groups()
 
 
 def update_screen_material(material, gain: float | None = None, f0: float | None = None) -> None:

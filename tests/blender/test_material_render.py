@@ -310,6 +310,8 @@ def test_cheap_update_changes_values_in_place(empty_scene, bpy_module, tables):
     diff_group = nodes["Light 0 Diffraction"].node_tree
     images = {n.image.name for n in diff_group.nodes if n.bl_idname == "ShaderNodeTexImage"}
     assert len(images) == 3
+    groups = [g.name for g in bpy.data.node_groups if g.name.startswith("chebdiff Diffraction")]
+    assert groups == [diff_group.name], groups  # the L = 6 group was dropped
 
 
 def test_colour_matrix_matches_colour_science(extension):
