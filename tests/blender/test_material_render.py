@@ -367,10 +367,11 @@ def test_screen_matches_specification(empty_scene, bpy_module, tables, tmp_path)
     assert result["ok"], result
 
 
-def test_point_light_and_two_lights(empty_scene, bpy_module, tables, tmp_path):
+@pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
+def test_point_light_and_two_lights(osl, empty_scene, bpy_module, tables, tmp_path):
     """A coloured point light (ωi = normalize(light − P), E = P/(4πd²)) beside the sun, summed."""
     bpy = bpy_module
-    material, _, sun = build_scene(bpy, empty_scene, tables, "CYCLES")
+    material, _, sun = build_scene(bpy, empty_scene, tables, "CYCLES", osl=osl)
     point_data = bpy.data.lights.new("Point", "POINT")
     point_data.energy = 60.0
     point_data.color = (1.0, 0.5, 0.25)
@@ -386,7 +387,7 @@ def test_point_light_and_two_lights(empty_scene, bpy_module, tables, tmp_path):
     expected = expected_pixels(tables, lights=[("SUN", sun_direction(), 1.0, (1.0, 1.0, 1.0)),
                                                ("POINT", (0.6, -0.4, 1.3), 60.0, (1.0, 0.5, 0.25))])
     result = compare(pixels, expected)
-    print(f"two lights: {result}")
+    print(f"two lights/{'osl' if osl else 'nodes'}: {result}")
     assert result["ok"], result
 
 
