@@ -171,12 +171,3 @@ def bind_light(tree, k: int, obj) -> None:
             socket.default_value = 0.0
     if is_sun is not None:
         is_sun.outputs[0].default_value = 1.0 if is_light(obj) and obj.data.type == "SUN" else 0.0
-
-
-def bound_light_types(tree, count: int) -> list:
-    """The 'Is Sun' values of the first ``count`` slots (to notice a changed light type)."""
-    values = []
-    for k in range(count):
-        node = tree.nodes.get(IS_SUN.format(k=k))
-        values.append(None if node is None else node.outputs[0].default_value)
-    return values

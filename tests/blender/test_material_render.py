@@ -17,7 +17,6 @@ The helpers here are shared with ``test_saved_file.py``.
 from __future__ import annotations
 
 import math
-import os
 import sys
 from pathlib import Path
 
