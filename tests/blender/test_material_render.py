@@ -450,3 +450,19 @@ def test_switching_engine_rebuilds_the_right_path(empty_scene, bpy_module, table
     sun.data.type = "POINT"
     bpy.context.view_layer.update()
     assert material.node_tree.nodes["Light 0 Is Sun"].outputs[0].default_value == 0.0
+
+
+@pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
+def test_grazing_and_below_horizon_are_finite(osl, empty_scene, bpy_module, tables, tmp_path):
+    """Sun at grazing incidence, then below the horizon: finite, non-negative XYZ (black below)."""
+    bpy = bpy_module
+    _, camera, sun = build_scene(bpy, empty_scene, tables, "CYCLES", osl=osl, size=16)
+    camera.location = (-6.0, 0.0, 0.02)
+    camera.rotation_euler = (math.radians(89.9), 0.0, math.radians(-90.0))
+    for theta in (89.999, 90.0, 120.0):
+        sun.rotation_euler = (0.0, math.radians(theta), 0.0)
+        bpy.context.view_layer.update()
+        pixels = render_pixels(bpy, tmp_path / f"grazing_{theta}.exr")
+        assert np.isfinite(pixels).all(), theta
+        if theta > 90.0:
+            assert np.abs(pixels).max() == 0.0, theta
