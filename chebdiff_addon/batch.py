@@ -98,11 +98,34 @@ def _configure(material, args) -> None:
         s.L = args.L
 
 
+def blend_from_command_line(argv=None) -> str | None:
+    """The .blend named before ``-c``/``--command`` on Blender's own command line, if any.
+
+    ``blender -b scene.blend -c chebdiff ...``: whether Blender has loaded that file when
+    the command runs has differed between versions, so the command opens it itself when
+    the current file is still unsaved. Only inside a real Blender binary (not bpy-as-a-module,
+    whose sys.argv is the Python script's).
+    """
+    if not bpy.app.binary_path:
+        return None
+    argv = list(sys.argv if argv is None else argv)
+    for stop in ("-c", "--command"):
+        if stop in argv:
+            argv = argv[: argv.index(stop)]
+    blends = [a for a in argv[1:] if a.lower().endswith(".blend") and os.path.isfile(a)]
+    return blends[-1] if blends else None
+
+
 def bake_command(args) -> int:
-    if args.blend:
-        if not os.path.isfile(args.blend):
-            return _fail(f"{args.blend}: no such .blend file")
-        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(args.blend))
+    blend = args.blend
+    if blend is None and not bpy.data.filepath:
+        blend = blend_from_command_line()
+    if blend:
+        if not os.path.isfile(blend):
+            return _fail(f"{blend}: no such .blend file")
+        if os.path.abspath(blend) != os.path.abspath(bpy.data.filepath or "/nonexistent"):
+            print(f"chebdiff: opening {blend}", flush=True)
+            bpy.ops.wm.open_mainfile(filepath=os.path.abspath(blend))
     obj = bpy.data.objects.get(args.object)
     if obj is None:
         names = ", ".join(sorted(o.name for o in bpy.data.objects)[:20]) or "none"

@@ -116,3 +116,4 @@ def test_batch_main_in_process(empty_scene, bpy_module, capsys):
     assert batch.main(["bake", "--object", "Missing"]) == 1
     assert "no object named 'Missing'" in capsys.readouterr().err
     assert batch.main([]) == 2
+    assert batch.blend_from_command_line(["blender", "-b", "x.blend", "-c", "chebdiff"]) is None  # bpy module
