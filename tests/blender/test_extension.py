@@ -136,3 +136,27 @@ def test_build_with_cached_wheels(tmp_path):
         assert {Path(w).name.split("-")[0].lower() for w in wheels} >= {"scipy", "colour_science", "openexr"}
         for w in wheels:
             assert w.removeprefix("./") in z.namelist()
+    # Blender installs the wheels into its extensions site-packages; the runtime packages import
+    # from there (put first on sys.path, ahead of this venv's copies) as in a stock Blender.
+    script = (
+        "import bpy, importlib, sys\n"
+        f"assert bpy.ops.extensions.package_install_files(filepath={str(zips[0])!r}, repo='user_default', "
+        "enable_on_install=True) == {'FINISHED'}\n"
+        "local = [p for p in sys.path if 'extensions' in p and p.endswith('site-packages')][0]\n"
+        "for k in [k for k in sys.modules if k.split('.')[0] in ('scipy', 'colour', 'OpenEXR', 'PIL', "
+        "'typing_extensions', 'imageio', 'tifffile', 'gwyfile')]: del sys.modules[k]\n"
+        "sys.path.insert(0, local)\n"
+        "for name in ('scipy.fft', 'scipy.special', 'colour', 'OpenEXR', 'PIL.Image', 'tifffile', 'gwyfile'):\n"
+        "    module = importlib.import_module(name)\n"
+        "    assert module.__file__.startswith(local), (name, module.__file__)\n"
+        "print('wheels ok', flush=True)\n"
+        "import os; os._exit(0)\n"
+    )
+    import os
+    import subprocess
+
+    user = tmp_path / "user"
+    user.mkdir()
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+                            env=dict(os.environ, BLENDER_USER_RESOURCES=str(user)))
+    assert result.returncode == 0 and "wheels ok" in result.stdout, result.stdout[-2000:] + result.stderr[-2000:]
