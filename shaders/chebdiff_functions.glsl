@@ -59,11 +59,14 @@
  *     |Σ| < 1e19; tables' scales (≤ 1e38) and gain × light strength are the caller's.
  *   - Method M: |T_m(x)| ≤ 1, so the recurrence is stable; the sum is accurate to about
  *     1e-7 · Σ_m scales[m] · |c_m|, i.e. ~1e-6 of the peak for L ≤ 8.
- *   - Method B: the basis (w/2)^p ≤ 1 keeps every term below scales[p]; the tables' scales
- *     grow like (2k·max|h|)^p / p! (k = 2π/λ_min), which for L = 67 and max|h| ≈ 0.3 µm
- *     reaches ~1e6…1e12 (far from float32's 3.4e38). The problem is cancellation: the sum
- *     keeps about 7.2 − digits_lost decimal digits (Tables.meta["digits_lost"], measured at
- *     w = −2), so a Method B set whose digits_lost exceeds ~4 cannot reach 1e-3 in float32
+ *   - Method B: the basis (w/2)^p ≤ 1 keeps every term below scales[p]·|b_p|. Measured
+ *     scales for L = 67: Sunbeam sample (0.44 µm high) 3e-36 … 1.3, finger field (0.3 µm)
+ *     2e-31 … 11, the Sunbeam rescaled to 2 µm 0.3 … 1e10, all inside float32 (scales
+ *     below 1.2e-38 flush to 0, harmless since their terms are that small; above 3.4e38
+ *     viewport.table_layers refuses the tables). What float32 really limits is
+ *     cancellation: the sum keeps about 7.2 − digits_lost decimal digits
+ *     (Tables.meta["digits_lost"], at w = −2: 0.7 for the Sunbeam, 2.3 for the finger
+ *     field, 2.2 at 2 µm), so tables with digits_lost above ~4 cannot reach 1e-3 in float32
  *     at large |w| whatever L is: Method B is for shallow fields (small k|w|h).
  */
 

@@ -575,3 +575,35 @@ def test_light_terms(bpy_viewport):
         bpy.data.objects.remove(point)
         bpy.data.lights.remove(sun_data)
         bpy.data.lights.remove(point_data)
+
+
+def test_viewport_shader_degenerate_inputs_stay_finite(ctx, tables):
+    """Zero normals and tangents, a point light on the surface, a sun below it, the
+    camera in the plane, absurd gain and power: finite, non-negative pixels."""
+    vp = H.load_viewport_module()
+    size = 48
+    for name in ("paper", "taylor7"):
+        renderer = H.ViewportRenderer(ctx, tables[name], size, size)
+        arrays = {
+            "pos": np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32),
+            "nor": np.array([[0, 0, 0], [0, 0, 1], [0, 0, 0], [0, 0, 1e-30]], np.float32),
+            "tan": np.array([[0, 0, 0, 0], [0, 0, 1, 1], [1, 0, 0, -1], [0, 0, 0, 1]], np.float32),
+            "tris": {0: np.array([[0, 1, 2], [0, 2, 3]], np.uint32)},
+        }
+        vectors = np.zeros((vp.MAX_LIGHTS, 4), np.float32)
+        colours = np.zeros((vp.MAX_LIGHTS, 4), np.float32)
+        vectors[0], colours[0, :3] = (0, 0, 0, 1), 1e30          # point light on the plane
+        vectors[1], colours[1, :3] = (0, 0, -1, 0), 1.0          # sun below the horizon
+        vectors[2], colours[2, :3] = (0.3, 0.2, 1e-7, 1), 1e20   # grazing point light
+        vectors[3], colours[3, :3] = (0, 0, 0, 0), 1.0           # zero direction
+        params = vp.pack_params(vp.table_uniforms(tables[name]), 0.0, 1e30, 1e4, vectors, colours, 4)
+        # rasterise from above; the shader's own view vector is the degenerate one
+        view_projection = _perspective(60.0, 1.0, 0.1, 10.0) @ _look_at((0, -1, 2.5), (0, 0, 0))
+        try:
+            covered = renderer.render(arrays, view_projection, (0, 0, 1, 0), params, which="position")[..., 3] > 0.5
+            assert covered.mean() > 0.2
+            for view in ((0, -3, 1e-6, 1), (0, 0, 0, 1), (0, 0, 0, 0), (0.5, 0.5, 1e-3, 1)):
+                out = renderer.render(arrays, view_projection, view, params)
+                assert np.isfinite(out).all() and (out[..., :3] >= 0).all(), (name, view)
+        finally:
+            renderer.release()
