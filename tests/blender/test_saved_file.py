@@ -108,8 +108,11 @@ print("CHILD_RESULT " + json.dumps(result))
 """
 
 
-def test_committed_demo_blend_renders_without_the_extension(tmp_path):
+def test_committed_demo_blend_renders_without_the_extension(bpy_module, tmp_path):
     """demo.blend (committed, < 5 MB) renders colourful diffraction on a Blender without chebdiff."""
+    if bpy_module.app.version < (5, 0, 0):
+        pytest.skip("demo.blend is written by Blender 5.0, whose file format Blender 4.2 cannot read "
+                    "(on 4.2, regenerate it with scripts/make_demo_blend.py)")
     demo = Path(__file__).resolve().parents[2] / "demo.blend"
     assert demo.is_file(), "run scripts/make_demo_blend.py"
     assert demo.stat().st_size < 5e6
