@@ -41,6 +41,13 @@ def _shading_update(self, context):
     bake_job.update_material_settings(material, quiet=True)
 
 
+def _L_update(self, context):
+    if self.method == 'TAYLOR' and self.L % 2 == 0:  # Method B sums 2N+1 powers
+        self.L = self.L + 1 if self.L + 1 <= max(self.max_L, 1) else max(self.L - 1, 1)
+        return  # the assignment above ran this callback again, with the odd value
+    _shading_update(self, context)
+
+
 def _resolution_update(self, context):
     if self.resolution % 2 == 0:  # the texel grid is 2N+1 wide
         self.resolution += 1
@@ -129,7 +136,7 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
     L: IntProperty(
         name="Tables Used",
         description="Tables the shader sums (L); at most the number baked (Taylor: odd)",
-        default=2, min=1, max=199, soft_max=8, update=_shading_update,
+        default=2, min=1, max=199, soft_max=8, update=_L_update,
     )
     orientation_deg: FloatProperty(
         name="Orientation", description="Rotation of the nanostructure about the normal, in degrees",

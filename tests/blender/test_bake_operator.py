@@ -276,6 +276,8 @@ def test_taylor_bake(empty_scene, bpy_module):
     assert bpy.ops.chebdiff.bake(material="Skin") == {'FINISHED'}
     assert json.loads(material["chebdiff_tables"])["method"] == "taylor"
     assert len(_chebdiff_images(bpy)) == 3
+    material.chebdiff.L = 2  # Method B sums an odd number of powers
+    assert material.chebdiff.L == 3
 
 
 def test_apply_and_remove_skin(empty_scene, bpy_module):
