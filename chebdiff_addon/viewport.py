@@ -280,7 +280,7 @@ def _needs_triangulation(mesh) -> bool:
     return bool(np.any(totals > 4))
 
 
-def mesh_arrays(mesh, matrix_world=None, uv_map: str | None = None) -> dict:
+def mesh_arrays(mesh, matrix_world=None, uv_map: str | None = None, in_place: bool = False) -> dict:
     """World-space per-corner arrays of a mesh for the preview batch.
 
     Returns ``{"pos": (C, 3), "nor": (C, 3), "tan": (C, 4), "tris": {material_index:
@@ -289,23 +289,25 @@ def mesh_arrays(mesh, matrix_world=None, uv_map: str | None = None) -> dict:
     tangents come from ``mesh.calc_tangents(uvmap=…)`` (MikkTSpace: U direction of
     the UV map, w = bitangent sign), through ``matrix_world``. A mesh without a UV
     map gets zero tangents (the shader then picks any frame). Ngons are triangulated
-    on a temporary copy first (calc_tangents only takes tris and quads); the given
-    mesh is never changed except for its cached tangents.
+    first (calc_tangents only takes tris and quads): on a temporary copy, or with
+    ``in_place`` on ``mesh`` itself (for the temporary mesh of ``Object.to_mesh()``,
+    so that no ID is added to bpy.data); otherwise only the mesh's cached tangents change.
     """
     temporary = None
     try:
         if _needs_triangulation(mesh):
             import bmesh
 
-            temporary = mesh.copy()
+            if not in_place:
+                temporary = mesh.copy()
+                mesh = temporary
             bm = bmesh.new()
             try:
-                bm.from_mesh(temporary)
+                bm.from_mesh(mesh)
                 bmesh.ops.triangulate(bm, faces=bm.faces[:])
-                bm.to_mesh(temporary)
+                bm.to_mesh(mesh)
             finally:
                 bm.free()
-            mesh = temporary
         return _mesh_arrays(mesh, matrix_world, uv_map)
     finally:
         if temporary is not None and bpy is not None:
@@ -480,6 +482,8 @@ class _State:
         self.pending = set()  # object names whose arrays the timer rebuilds
         self.timer_armed = False
         self.textures = {}  # material name → (GPUTexture, Tables) or None
+        self.records = {}   # material name → its tables record (JSON text) when the texture was made
+        self.uv_maps = {}   # material name → its uv_map setting when last seen
         self.dirty_all = True
         self.warned = set()
 
@@ -491,6 +495,8 @@ class _State:
         self.arrays.clear()
         self.pending.clear()
         self.textures.clear()
+        self.records.clear()
+        self.uv_maps.clear()
         if self.timer_armed and bpy is not None and bpy.app.timers.is_registered(_rebuild_pending):
             bpy.app.timers.unregister(_rebuild_pending)
         self.timer_armed = False
@@ -534,6 +540,7 @@ def _texture(material):
     if key in _state.textures:  # None: no tables (until the material or an image changes)
         return _state.textures[key]
     tables = _read_tables(material)
+    _state.records[key] = _record_text(material)
     if tables is None:
         _state.textures[key] = None
         return None
@@ -549,14 +556,15 @@ def _texture(material):
 
 def object_arrays(obj, depsgraph) -> dict:
     """:func:`mesh_arrays` of an object's evaluated mesh in world space (main thread, not in
-    a draw callback: calc_tangents and the ngon copy write to ID data)."""
+    a draw callback: calc_tangents writes to the mesh). Works on the temporary mesh of
+    ``to_mesh()`` only, so it never adds an ID (no depsgraph update, no rebuild loop)."""
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
         uv_map = None
         for slot in obj.material_slots:
             uv_map = _setting(slot.material, "uv_map", "") or uv_map
-        return mesh_arrays(mesh, evaluated.matrix_world, uv_map)
+        return mesh_arrays(mesh, evaluated.matrix_world, uv_map, in_place=True)
     finally:
         evaluated.to_mesh_clear()
 
@@ -708,24 +716,47 @@ def _persistent(fn):
     return bpy.app.handlers.persistent(fn) if bpy is not None else fn
 
 
+def _record_text(material):
+    """The material's tables record (``material["chebdiff_tables"]``, JSON), or None."""
+    try:
+        value = material.get("chebdiff_tables")
+    except Exception:
+        return None
+    return None if value is None else str(value)
+
+
 @_persistent
 def _on_depsgraph_update(scene, depsgraph):
+    """Mark what changed: an object's geometry or transform → its batch; a material's
+    tables record → its texture; its UV map setting → every batch; an image → every
+    texture. Light moves and shading settings (which update the material through
+    drivers) rebuild nothing: they are read at every draw."""
     if not (_state.batches or _state.textures):
         return
+    changed = False
     for update in depsgraph.updates:
         data = update.id
+        original = getattr(data, "original", None) or data
         if isinstance(data, bpy.types.Object):
-            entry = _state.batches.get(data.original.name_full if data.original else data.name_full)
+            entry = _state.batches.get(original.name_full)
             if entry is not None and (update.is_updated_geometry or update.is_updated_transform):
-                entry["dirty"] = True
-        elif isinstance(data, bpy.types.Mesh):
-            _state.dirty_all = True
+                entry["dirty"] = changed = True
+            elif original.type == "LIGHT":
+                changed = True
         elif isinstance(data, bpy.types.Material):
-            _state.textures.pop(data.original.name_full if data.original else data.name_full, None)
-            _state.dirty_all = True  # UV map or slots may have changed
+            key = original.name_full
+            if key in _state.textures and _state.records.get(key) != _record_text(original):
+                _state.textures.pop(key, None)
+            uv_map = _setting(original, "uv_map", "")
+            if _state.uv_maps.get(key, uv_map) != uv_map:
+                _state.dirty_all = True
+            _state.uv_maps[key] = uv_map
+            changed = True
         elif isinstance(data, bpy.types.Image):
             _state.textures.clear()
-    _tag_redraw()
+            changed = True
+    if changed:
+        _tag_redraw()
 
 
 @_persistent

@@ -526,6 +526,18 @@ def test_object_arrays_evaluated_world_space(bpy_viewport):
         data = vp.object_arrays(obj, depsgraph)
         np.testing.assert_allclose(data["tan"][:, :3], np.tile([0, 1, 0], (4, 1)), atol=1e-5)
         np.testing.assert_allclose(data["pos"][:, 2], 5.0, atol=1e-6)
+        # an ngon is triangulated on the temporary evaluated mesh: no ID is added
+        ring = [(np.cos(a), np.sin(a), 0.0) for a in np.linspace(0, 2 * np.pi, 7)[:-1]]
+        hexagon = _plane(bpy, lambda p: (p[0], p[1]), co=ring, faces=[tuple(range(6))], name="chebdiff_hex_obj")
+        obj.data = hexagon
+        depsgraph.update()
+        meshes = len(bpy.data.meshes)
+        data = vp.object_arrays(obj, depsgraph)
+        assert data["tris"][0].shape == (4, 3) and len(bpy.data.meshes) == meshes
+        assert len(hexagon.polygons) == 1
+        np.testing.assert_allclose(data["tan"][:, :3], np.tile([0, 1, 0], (len(data["tan"]), 1)), atol=1e-5)
+        obj.data = mesh
+        bpy.data.meshes.remove(hexagon)
     finally:
         bpy.data.objects.remove(obj)
         bpy.data.meshes.remove(mesh)
