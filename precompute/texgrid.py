@@ -67,9 +67,10 @@ def bilinear_lookup(image: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarr
     y0 = y0.astype(np.intp)
     xa, xb = np.clip(x0, 0, width - 1), np.clip(x0 + 1, 0, width - 1)
     ya, yb = np.clip(y0, 0, height - 1), np.clip(y0 + 1, 0, height - 1)
-    extra = (slice(None),) + (None,) * (image.ndim - 2)
-    fx = fx[extra] if image.ndim > 2 else fx
-    fy = fy[extra] if image.ndim > 2 else fy
+    # Weights broadcast over the image's trailing (channel) axes.
+    channels = (1,) * (image.ndim - 2)
+    fx = fx.reshape(fx.shape + channels)
+    fy = fy.reshape(fy.shape + channels)
     top = image[ya, xa] * (1 - fx) + image[ya, xb] * fx
     bottom = image[yb, xa] * (1 - fx) + image[yb, xb] * fx
     return top * (1 - fy) + bottom * fy

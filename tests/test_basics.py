@@ -100,3 +100,12 @@ def test_bilinear_lookup_matches_gpu_convention():
     assert bilinear_lookup(image, np.array([0.5]), np.array([0.5]))[0] == 5.5
     assert bilinear_lookup(image, np.array([0.0]), np.array([0.0]))[0] == 0.0
     assert bilinear_lookup(image, np.array([1.0]), np.array([1.0]))[0] == 11.0
+
+
+def test_bilinear_lookup_takes_any_coordinate_shape():
+    image = np.random.default_rng(1).random((5, 6, 3))
+    s = np.random.default_rng(2).random((4, 7))
+    t = np.random.default_rng(3).random((4, 7))
+    grid_result = bilinear_lookup(image, s, t)
+    flat_result = bilinear_lookup(image, s.ravel(), t.ravel())
+    assert grid_result.shape == (4, 7, 3) and np.array_equal(grid_result.reshape(-1, 3), flat_result)
