@@ -328,13 +328,14 @@ def run_measurements(args, log=print) -> dict:
         from . import stability
 
         t0 = time.perf_counter()
-        result["stability"] = stability.run_all(quick=True)
+        result["stability"] = stability.run_all(quick=False)
         log(f"stability cases: {time.perf_counter() - t0:.1f} s")
     if args.scene:
         from . import scene_domain
 
         t0 = time.perf_counter()
-        result["scene"] = scene_domain.synthetic_scene_report(field, args.illuminant)
+        result["scene"] = scene_domain.synthetic_scene_report(field, args.illuminant, full_resolution=args.resolution,
+                                                              max_L=args.max_L, log=log)
         log(f"scene domain study: {time.perf_counter() - t0:.1f} s")
     return result
 
@@ -512,7 +513,10 @@ def write_report(result: dict, args, out: Path, plots: list[str]) -> Path:
     lines += ["", f"Shader cost: `{kind}`" + (
         " — the NumPy evaluator (`Tables.evaluate`, the shaders' specification) on this CPU; the GLSL timing "
         "(`benchmarks/glsl_speed.py`) was not available here, so these are CPU numbers and only their ratios "
-        "between L carry over to a GPU." if kind.startswith("numpy") else "."),
+        "between L carry over to a GPU." if kind.startswith("numpy") else
+        " — `benchmarks/glsl_speed.frame_time_s`: seconds per 1024² frame of the GLSL shader (median of 5 frames). "
+        "Where the OpenGL context is Mesa llvmpipe (the project's machines) that is CPU software rendering, so "
+        "only the ratios between L carry over to a GPU."),
         "Method M's bake time is one bake that serves every L ≤ max L; Method B's is one `bake_taylor(L)` per row.",
         ""]
     lines += [f"![error vs memory]({plots[0]}) ![error vs run time]({plots[1]})", "", f"![error split]({plots[2]})", ""]
@@ -588,6 +592,22 @@ def summary_lines(result: dict, args) -> list[str]:
             L_b = equal_error_L(B, m2[key], key)
             out.append(f"- Method B needs L = {L_b if L_b else '> ' + str(max(B) if B else 0)} to match M L = 2's {what} "
                        f"({_pct(m2[key])}).")
+    if M and B:
+        out += ["", "Equal error: for each Method M L, the smallest Method B L whose total slice error p95 is no larger "
+                "(at the same texel grid), and what it costs.", ""]
+        header = ["M L", "M slice p95", "B L", "B slice p95", "memory B / M", "shader cost B / M", "bake B / M"]
+        table = []
+        for L in sorted(M):
+            m = M[L]
+            L_b = equal_error_L(B, m["slice_err_p95"], "slice_err_p95")
+            if L_b is None:
+                table.append([L, _pct(m["slice_err_p95"]), f"> {max(B)}", "–", "–", "–", "–"])
+                continue
+            b = B[L_b]
+            table.append([L, _pct(m["slice_err_p95"]), L_b, _pct(b["slice_err_p95"]),
+                          f"{b['bytes_float32'] / m['bytes_float32']:.1f}×", f"{b['shader_cost'] / m['shader_cost']:.1f}×",
+                          f"{b['bake_s'] / m['bake_s']:.1f}×"])
+        out += _md_table(header, table) + [""]
     if B:
         conv = result["taylor_converged_at"]
         out.append(f"- Method B reaches a w-only slice error p95 ≤ {args.converge_tol:g} at L = {conv}." if conv else

@@ -368,14 +368,20 @@ LARGE_FIELD_SCRIPT = textwrap.dedent("""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         tables = bake_chebyshev(field, 2, TexelGrid(2), {illuminant!r})
-    print(json.dumps(dict(seconds=time.perf_counter() - t0, rss_kib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+    # VmHWM belongs to this process's own address space; ru_maxrss on Linux can carry the
+    # parent's peak across fork + exec, so it is only the fall-back.
+    try:
+        hwm = [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM:")][0]
+    except (OSError, IndexError, ValueError):
+        hwm = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    print(json.dumps(dict(seconds=time.perf_counter() - t0, rss_kib=hwm,
                           rss_before_kib=before, nodes=tables.meta["node_count"],
                           finite=bool(np.isfinite(tables.images).all()))))
 """)
 
 
 def large_field_case(size: int = 4096, limit_bytes: float = 1.5e9, tmpdir: Path | None = None) -> list[Case]:
-    """A size² field baked at a 5² grid in a subprocess: peak RSS stays under ``limit_bytes``."""
+    """A size² field baked at a 5² grid in a subprocess: peak RSS (VmHWM) stays under ``limit_bytes``."""
     tmp = Path(tempfile.mkdtemp() if tmpdir is None else tmpdir)
     laser = _write_laser(tmp / "laser_530.csv", 530.0)
     script = LARGE_FIELD_SCRIPT.format(root=str(ROOT), size=size, illuminant=str(laser))
@@ -571,11 +577,13 @@ def run_all(quick: bool = True, large_field_size: int | None = None) -> list[Cas
 def report_lines(cases: list[Case]) -> list[str]:
     out = ["## Stability", "",
            "Each case states what must happen and what was measured (`precompute/stability.py`; "
-           "`tests/test_stability.py` asserts the same). ✔ = as expected, ✘ = not (see notes).", "",
+           "`tests/test_stability.py` asserts the same). ✔ = as expected, ✘ = not, ⚠ finding = a behaviour of "
+           "code outside these modules that does not meet the expectation (reported, not asserted).", "",
            "| group | case | expected | measured | |", "|---|---|---|---|---|"]
     for c in cases:
         cell = lambda s: str(s).replace("|", "\\|").replace("\n", " ")
-        out.append(f"| {c.group} | {cell(c.name)} | {cell(c.expected)} | {cell(c.measured)} | {'✔' if c.passed else '✘'} |")
+        mark = "✔" if c.passed else ("⚠ finding" if c.numbers.get("informational") else "✘")
+        out.append(f"| {c.group} | {cell(c.name)} | {cell(c.expected)} | {cell(c.measured)} | {mark} |")
     out.append("")
     return out
 
