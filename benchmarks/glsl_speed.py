@@ -130,25 +130,32 @@ def texture_bytes(tables, L: int) -> tuple[int, int]:
     return tables.nbytes(4, L), (L + domain) * texels * 4 * 4
 
 
-def bake_speed_tables(half_count: int, cache: Path | None = None):
-    """The timed tables; ``cache`` (a pickle file) skips the bakes on a second run."""
+def bake_speed_tables(half_count: int, cache: Path | None = None, taylor_ls=B_LS):
+    """The timed tables (M up to L = 4, B for each of ``taylor_ls``); ``cache`` (a pickle
+    file) keeps them between runs, baking only what it lacks."""
     import pickle
 
-    if cache is not None and cache.is_file():
-        with open(cache, "rb") as fh:
-            return pickle.load(fh)
     from precompute.chebyshev import bake_chebyshev
     from precompute.heightfield import finger_nanostructure
     from precompute.taylor import bake_taylor
     from precompute.texgrid import TexelGrid
 
+    m, b = None, {}
+    if cache is not None and cache.is_file():
+        with open(cache, "rb") as fh:
+            m, b = pickle.load(fh)
+        if m.grid.half_count != half_count:
+            m, b = None, {}
     field = finger_nanostructure(64, 0.1, 1.2, 0.3, seed=1)
     grid = TexelGrid(half_count)
+    missing = [L for L in taylor_ls if L not in b]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        m = bake_chebyshev(field, max_L=max(M_LS), grid=grid)
-        b = {L: bake_taylor(field, L=L, grid=grid) for L in B_LS}
-    if cache is not None:
+        if m is None:
+            m = bake_chebyshev(field, max_L=max(M_LS), grid=grid)
+        for L in missing:
+            b[L] = bake_taylor(field, L=L, grid=grid)
+    if cache is not None and (missing or not cache.is_file()):
         with open(cache, "wb") as fh:
             pickle.dump((m, b), fh)
     return m, b
@@ -209,6 +216,8 @@ def main(argv=None) -> int:
     parser.add_argument("--error-half-count", type=int, default=100)
     parser.add_argument("--sunbeam", type=Path, default=SUNBEAM)
     parser.add_argument("--no-errors", action="store_true", help="skip the Sunbeam error figures")
+    parser.add_argument("--taylor-L", type=lambda t: [int(x) for x in t.split(",")], default=list(B_LS),
+                        help="Method B table counts to time (default 3,25,67)")
     parser.add_argument("--hardware-filter", action="store_true", help="also time CHEBDIFF_HARDWARE_FILTER")
     parser.add_argument("--cache", type=Path, default=None,
                         help="pickle file for the timed tables (reused when present; e.g. /tmp/glsl_speed_tables.pkl)")
@@ -225,10 +234,10 @@ def main(argv=None) -> int:
     print(f"OpenGL: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}); frame {args.size}×{args.size}, "
           f"median of {args.frames} frames{load}")
     t0 = time.perf_counter()
-    m, b = bake_speed_tables(args.half_count, args.cache)
+    m, b = bake_speed_tables(args.half_count, args.cache, args.taylor_L)
     print(f"bakes for timing (finger field 64², grid {m.grid.size}²): {time.perf_counter() - t0:.1f} s")
     rows = []
-    for method, L, tables in [("M", L, m) for L in M_LS] + [("B", L, b[L]) for L in B_LS]:
+    for method, L, tables in [("M", L, m) for L in M_LS] + [("B", L, b[L]) for L in args.taylor_L]:
         stats = {}
         seconds = frame_time_s(tables, L, args.size, args.size, args.frames, stats=stats)
         hw = frame_time_s(tables, L, args.size, args.size, args.frames, True) if args.hardware_filter else None
@@ -264,7 +273,7 @@ def main(argv=None) -> int:
     if L_b is None:
         print(f"\nMethod B does not reach M L=2's error {target:.3e} up to L = {max(err['B'])}.")
         return 0
-    b_tables = bake_speed_tables_one(args.half_count, L_b) if L_b not in B_LS else b[L_b]
+    b_tables = b[L_b] if L_b in b else bake_speed_tables(args.half_count, args.cache, [L_b])[1][L_b]
     t_b = times.get(("B", L_b)) or frame_time_s(b_tables, L_b, args.size, args.size, args.frames)
     mem_b = mems.get(("B", L_b)) or texture_bytes(b_tables, L_b)[1]
     t_m = times[("M", 2)]
@@ -272,14 +281,6 @@ def main(argv=None) -> int:
           f"time ratio B/M = {t_b / t_m:.2f} ({t_b * 1e3:.1f} ms vs {t_m * 1e3:.1f} ms per frame), "
           f"memory ratio B/M = {mem_b / mems[('M', 2)]:.1f}")
     return 0
-
-
-def bake_speed_tables_one(half_count: int, L: int):
-    from precompute.heightfield import finger_nanostructure
-    from precompute.taylor import bake_taylor
-    from precompute.texgrid import TexelGrid
-
-    return bake_taylor(finger_nanostructure(64, 0.1, 1.2, 0.3, seed=1), L=L, grid=TexelGrid(half_count))
 
 
 if __name__ == "__main__":

@@ -12,7 +12,9 @@
  *                                    CLAMP_TO_EDGE (filtering: see CHEBDIFF_HARDWARE_FILTER)
  *       layer m, m = 0…L−1:  RGBA = (X, Y, Z stored values in [−1, 1], scales[m])
  *                            (the per-table scale rides in alpha, constant over the layer,
- *                            so no uniform array is needed; it is float32 like any uniform)
+ *                            so no uniform array is needed and it arrives with the same
+ *                            fetches: the bilinear blend of a constant is that constant to
+ *                            1 ulp; it is float32 like any uniform would be)
  *       last layer (only when chebdiff_domain == 1):  RG = (w_lo, w_hi) per texel
  *                            (the last one whatever L is used, so L can be lowered at run time)
  *       texel (i, j) of a layer = Tables.images[m, j, i]: row j = 0 is v = −E (bottom)
@@ -230,12 +232,6 @@ vec4 chebdiff_lookup(ivec2 i0, vec2 f, int layer)
 }
 #endif
 
-/* Per-table scale (alpha of the layer, read unfiltered so it is exactly the stored float). */
-float chebdiff_scale(int layer)
-{
-  return texelFetch(chebdiff_tables, ivec3(0, 0, layer), 0).a;
-}
-
 /* The unclamped table sum Σ_m scales[m] · table_m(u, v) · basis_m(w): Tables.series. */
 vec3 chebdiff_series(vec3 uvw)
 {
@@ -271,14 +267,16 @@ vec3 chebdiff_series(vec3 uvw)
         t_cur = t_next;
         basis = t_next;
       }
-      total += (chebdiff_scale(m) * basis) * chebdiff_lookup(i0, f, m).rgb;
+      vec4 c = chebdiff_lookup(i0, f, m); /* rgb = stored (X, Y, Z), a = scales[m] */
+      total += (c.a * basis) * c.rgb;
     }
   }
   else {
     float z = clamp(0.5 * uvw.z, -1.0, 1.0);
     float power = 1.0; /* (w/2)^p */
     for (int p = 0; p < count; ++p) {
-      total += (chebdiff_scale(p) * power) * chebdiff_lookup(i0, f, p).rgb;
+      vec4 b = chebdiff_lookup(i0, f, p); /* rgb = stored (X, Y, Z), a = scales[p] */
+      total += (b.a * power) * b.rgb;
       power *= z;
     }
   }
