@@ -570,10 +570,14 @@ def auto_L_quiet(tables, tolerance: float) -> int:
         return auto_L(tables, tolerance)
 
 
+#: Errors within this fraction count as equal (converged tables share the interpolation floor).
+EQUAL_ERROR_SLACK = 0.01
+
+
 def equal_error_L(B: dict, target: float, key: str) -> int | None:
-    """Smallest B L whose ``key`` error is at most ``target`` (None if none)."""
+    """Smallest B L whose ``key`` error is at most ``target`` (within 1 %; None if none)."""
     for L in sorted(B):
-        if B[L][key] <= target:
+        if B[L][key] <= target * (1.0 + EQUAL_ERROR_SLACK):
             return L
     return None
 
@@ -594,7 +598,7 @@ def summary_lines(result: dict, args) -> list[str]:
                        f"({_pct(m2[key])}).")
     if M and B:
         out += ["", "Equal error: for each Method M L, the smallest Method B L whose total slice error p95 is no larger "
-                "(at the same texel grid), and what it costs.", ""]
+                "(within 1 %, at the same texel grid), and what it costs.", ""]
         header = ["M L", "M slice p95", "B L", "B slice p95", "memory B / M", "shader cost B / M", "bake B / M"]
         table = []
         for L in sorted(M):
