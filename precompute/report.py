@@ -334,8 +334,9 @@ def run_measurements(args, log=print) -> dict:
         from . import scene_domain
 
         t0 = time.perf_counter()
+        sizes = tuple(sorted({s for s in scene_domain.DEFAULT_SIZES if s < args.resolution} | {args.resolution}))
         result["scene"] = scene_domain.synthetic_scene_report(field, args.illuminant, full_resolution=args.resolution,
-                                                              max_L=args.max_L, log=log)
+                                                              sizes=sizes, max_L=args.max_L, log=log)
         log(f"scene domain study: {time.perf_counter() - t0:.1f} s")
     return result
 
