@@ -3,7 +3,7 @@
 For every texel (u, v) the spectrally integrated XYZ(w) is sampled at first-kind
 Chebyshev nodes of the sampling interval [−2, 0] and turned into coefficients by a
 DCT. The node count is chosen from the phase bandwidth and then verified: the
-interpolant must match two extra samples (not at nodes) to ``tol`` of the peak,
+interpolant must match two extra samples (not at nodes) to ``tol`` of each channel's peak,
 otherwise the node count grows. Truncating the series at L terms gives the
 L-table set, so one bake serves every L ≤ ``max_L``.
 
@@ -170,8 +170,11 @@ def bake_chebyshev(
         )
         coeffs = coefficients_from_nodes(samples[:, :nodes], axis=1)  # (3, K, G, G)
         peak = max(float(samples[1].max()), 1e-300)
+        # Each channel against its own peak: a violet line has Z ≫ Y.
+        channel_peaks = np.maximum(samples.reshape(3, -1).max(axis=1), 1e-300)
         check = evaluate_series(np.moveaxis(coeffs, 1, 0), CHECK_X[:, None, None, None])
-        error = float(np.abs(check - np.moveaxis(samples[:, nodes:], 1, 0)).max()) / peak
+        misfit = np.abs(check - np.moveaxis(samples[:, nodes:], 1, 0)).reshape(len(CHECK_X), 3, -1).max(axis=(0, 2))
+        error = float((misfit / channel_peaks).max())
         attempts.append((nodes, error))
         if error <= tol or nodes >= MAX_NODES:
             break

@@ -44,19 +44,26 @@ def illuminant_spd(name_or_path: str) -> np.ndarray:
     """Relative spectral power at :func:`wavelengths_nm` (shape (81,)).
 
     ``name_or_path`` is one of :data:`BUILTIN_ILLUMINANTS` or a CSV file of
-    ``wavelength_nm, value`` rows (a header line is allowed). User spectra are
-    linearly interpolated and zero outside their range, so a single laser line
-    (e.g. only 532 nm non-zero) stays a single line.
+    ``wavelength_nm, value`` rows (a header line is allowed), linearly interpolated
+    and zero outside its range. Lines narrower than the 5 nm grid (a laser) are not
+    a sampled spectrum: :func:`spectral_weights` keeps them at their own wavelengths,
+    and here they raise.
     """
     if name_or_path in BUILTIN_ILLUMINANTS:
         import colour
 
         sd = colour.SDS_ILLUMINANTS[name_or_path].copy()
         return np.asarray(sd.align(_spectral_shape()).values, dtype=np.float64)
-    return _read_spectrum_csv(Path(name_or_path))
+    path = Path(name_or_path)
+    lam, value = _read_spectrum_csv(path)
+    spd = np.interp(wavelengths_nm(), lam, value, left=0.0, right=0.0)
+    if not spd.any():
+        raise SpectrumError(f"{path}: the spectrum has no power on the 5 nm grid over 380–780 nm")
+    return spd
 
 
-def _read_spectrum_csv(path: Path) -> np.ndarray:
+def _read_spectrum_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(wavelength_nm, value) rows of a user spectrum, sorted by wavelength."""
     if not path.is_file():
         raise SpectrumError(
             f"{path}: no such illuminant file (built-in illuminants: {', '.join(BUILTIN_ILLUMINANTS)})"
@@ -74,15 +81,29 @@ def _read_spectrum_csv(path: Path) -> np.ndarray:
     if (rows[:, 1] < 0).any():
         raise SpectrumError(f"{path}: spectral power must be non-negative")
     order = np.argsort(rows[:, 0])
-    lam, value = rows[order, 0], rows[order, 1]
-    spd = np.interp(wavelengths_nm(), lam, value, left=0.0, right=0.0)
-    # A line narrower than the 5 nm grid lands on the grid sample nearest to it.
-    if not spd.any():
-        nearest = np.abs(wavelengths_nm()[:, None] - lam[None, :]).argmin(axis=0)
-        np.add.at(spd, nearest, value)
-    if not spd.any():
+    return rows[order, 0], rows[order, 1]
+
+
+def _narrow_lines(name_or_path: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """A user spectrum that is only lines between grid samples: (wavelength_nm, power), else None."""
+    if name_or_path in BUILTIN_ILLUMINANTS:
+        return None
+    path = Path(name_or_path)
+    lam, value = _read_spectrum_csv(path)
+    if np.interp(wavelengths_nm(), lam, value, left=0.0, right=0.0).any():
+        return None
+    lit = (value > 0) & (lam >= WAVELENGTH_MIN_NM) & (lam <= WAVELENGTH_MAX_NM)
+    if not lit.any():
         raise SpectrumError(f"{path}: the spectrum is zero over 380–780 nm")
-    return spd
+    return lam[lit], value[lit]
+
+
+def cie1931_cmfs_at(lam_nm: np.ndarray) -> np.ndarray:
+    """CIE 1931 2° x̄, ȳ, z̄ at arbitrary wavelengths (linear between the 1 nm table's samples)."""
+    import colour
+
+    cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"]
+    return np.stack([np.interp(lam_nm, cmfs.wavelengths, cmfs.values[:, c]) for c in range(3)], axis=-1)
 
 
 def trapezoid_weights(count: int, step: float) -> np.ndarray:
@@ -110,7 +131,19 @@ class SpectralWeights:
 
 
 def spectral_weights(illuminant: str = "E") -> SpectralWeights:
-    """XYZ quadrature weights for ``illuminant`` (name or CSV path)."""
+    """XYZ quadrature weights for ``illuminant`` (name or CSV path).
+
+    A spectrum of lines between the grid's samples (a laser) is integrated exactly
+    as a sum of deltas at the lines' own wavelengths.
+    """
+    lines = _narrow_lines(illuminant)
+    if lines is not None:
+        lam_nm, power = lines
+        weighted = power[:, None] * cie1931_cmfs_at(lam_nm)
+        norm = weighted[:, 1].sum()
+        if norm <= 0:
+            raise SpectrumError(f"{illuminant}: the lines have no luminance (ȳ = 0 at {lam_nm} nm)")
+        return SpectralWeights(lam_nm * 1e-3, weighted / norm, str(illuminant))
     lam_nm = wavelengths_nm()
     spd = illuminant_spd(illuminant)
     cmfs = cie1931_cmfs()

@@ -34,6 +34,10 @@ def save_tables(tables: Tables, path: str | Path) -> Path:
     import OpenEXR
 
     path = Path(path)
+    if not (np.isfinite(tables.images).all() and np.isfinite(tables.scales).all()):
+        raise TableFileError(f"{path}: refusing to write tables that hold NaN or Inf values")
+    if tables.w_range is not None and not np.isfinite(tables.w_range).all():
+        raise TableFileError(f"{path}: refusing to write a w domain that holds NaN or Inf values")
     channels = {}
     for m in range(tables.count):
         for c, name in enumerate("XYZ"):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from precompute.geometry import GRAZING_EPS, lookup_coordinates, shading_factor
-from precompute.spectra import SpectrumError, spectral_weights, wavelengths_nm
+from precompute.spectra import SpectrumError, cie1931_cmfs, spectral_weights, wavelengths_nm
 from precompute.texgrid import TexelGrid, bilinear_lookup
 
 
@@ -30,8 +30,15 @@ def test_laser_line_uses_one_wavelength(tmp_path):
     csv = tmp_path / "laser.csv"
     csv.write_text("nm,power\n531,0\n532,1\n533,0\n")
     weights = spectral_weights(str(csv))
-    assert weights.count == 1 and weights.wavelengths_um[0] == pytest.approx(0.530)
+    assert weights.count == 1 and weights.wavelengths_um[0] == pytest.approx(0.532)
     assert weights.weights[0, 1] == pytest.approx(1.0)
+    # On a grid sample it is the same delta, reached through the sampled spectrum.
+    on_grid = tmp_path / "on_grid.csv"
+    on_grid.write_text("530,1\n")
+    weights = spectral_weights(str(on_grid))
+    assert weights.count == 1 and weights.wavelengths_um[0] == pytest.approx(0.530)
+    cmf = cie1931_cmfs()[30]
+    assert weights.weights[0] == pytest.approx(cmf / cmf[1])
 
 
 def test_bad_spectra_name_the_file(tmp_path):

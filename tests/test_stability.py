@@ -54,8 +54,8 @@ def test_extreme_spectra(tmp_path):
     cases = stability.spectra_cases(tmp_path)
     _assert_cases(cases)
     laser = [c for c in cases if c.name == "laser line 532 nm"][0].numbers
-    assert laser["used_nm"] == pytest.approx(530.0)  # spectra.py moves the line to the 5 nm grid
-    assert laser["dev_used"] < stability.ORDER_TOL_U < laser["dev_nominal"]
+    assert laser["used_nm"] == pytest.approx(532.0)  # an off-grid line keeps its own wavelength
+    assert laser["dev_nominal"] < stability.ORDER_TOL_U
 
 
 def test_degenerate_fields(tmp_path):
