@@ -97,3 +97,11 @@ def test_plain_exr_is_not_tables(tmp_path):
     OpenEXR.File({"type": OpenEXR.scanlineimage}, {"Y": np.zeros((4, 4), np.float32)}).write(str(plain))
     with pytest.raises(TableFileError, match="not chebdiff tables"):
         load_tables(plain)
+
+
+def test_tables_with_nan_are_not_written(tmp_path, field):
+    tables = bake_chebyshev(field, max_L=1, grid=TexelGrid(10))
+    tables.images[0, 3, 4, 1] = np.nan
+    with pytest.raises(TableFileError, match="NaN or Inf"):
+        save_tables(tables, tmp_path / "nan.exr")
+    assert not list(tmp_path.iterdir())
