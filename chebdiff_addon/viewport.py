@@ -717,9 +717,10 @@ def _persistent(fn):
 
 
 def _record_text(material):
-    """The material's tables record (``material["chebdiff_tables"]``, JSON), or None."""
+    """The material's tables record (``material[properties.TABLES_PROPERTY]``, JSON), or None."""
+    props = _sibling("properties")
     try:
-        value = material.get("chebdiff_tables")
+        value = material.get(getattr(props, "TABLES_PROPERTY", "chebdiff_tables"))
     except Exception:
         return None
     return None if value is None else str(value)
