@@ -15,7 +15,10 @@ Design:
   uniforms. Tables go into one ``sampler2DArray`` (RGBA32F): layer m holds
   (X, Y, Z, scales[m]), layer L the per-texel w domain when the tables have one
   (:func:`table_layers`). The bilinear filter is done in the shader with texelFetch,
-  so GPU fixed-point filter weights never limit the accuracy.
+  so GPU fixed-point filter weights never limit the accuracy. Push constants hold
+  only the view (80 bytes, under Vulkan's guaranteed 128); every other parameter
+  (L, method, grid, F0, gain, orientation, up to MAX_LIGHTS lights, the XYZ →
+  working-space matrix) is one std140 uniform buffer (:func:`pack_params`).
 - Lazy: nothing is compiled or uploaded until the preview is on and a view is drawn.
   GPU batches (world-space positions, normals, tangents from the UV map via
   ``mesh.calc_tangents``) are cached per object and rebuilt when a depsgraph update
