@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import importlib
 
-from . import bake_job, batch, operators, panels, properties, table_images  # noqa: F401
+from . import bake_job, batch, operators, panels, properties, scene_analysis, table_images  # noqa: F401
 
 #: Our modules, registered in this order and unregistered in reverse.
-_MODULES = (properties, operators, panels, batch)
+_MODULES = (properties, operators, panels, batch, scene_analysis)
 #: Optional modules of other engineers, registered if importable and they have register().
 _OPTIONAL = ("viewport", "lights", "material")
 

@@ -15,13 +15,15 @@ import threading
 import time
 import traceback
 import warnings
-from dataclasses import dataclass, field as dataclass_field
+from dataclasses import dataclass, field as dataclass_field, replace
 from typing import Callable
 
 import bpy
 
+# Only what registering needs is imported here: the bake code (SciPy through
+# precompute.gridspectrum, colour-science through precompute.spectra) loads when a bake,
+# a file load or a report needs it (tests/blender/test_scene_fit.py checks sys.modules).
 from ..precompute import heightfield as hf
-from ..precompute.gridspectrum import BakeCancelled
 from ..precompute.tables import Tables
 from ..precompute.texgrid import TexelGrid
 from . import table_images
@@ -56,6 +58,8 @@ class BakeSettings:
     resolution: int = 251
     domain: str = 'PAPER'
     illuminant: str = "E"
+    #: domain SCENE: the fitted domain and its record (scene_analysis.SceneFit).
+    scene_fit: object = dataclass_field(default=None, compare=False, repr=False)
 
     def validate(self) -> None:
         if self.resolution < 3 or self.resolution % 2 == 0:
@@ -121,6 +125,13 @@ def compute_tables(settings: BakeSettings, field: hf.HeightField,
                            progress=progress, cancelled=cancelled)
     from ..precompute.chebyshev import bake_chebyshev
 
+    if settings.domain == 'SCENE':
+        fit = settings.scene_fit
+        if fit is None:
+            raise BakeError("domain Scene needs the scene analysed first (Fit Tables to Scene)")
+        tables = fit.domain.bake(field, settings.max_L, settings.illuminant, progress=progress, cancelled=cancelled)
+        tables.meta["scene_fit"] = dict(fit.meta)
+        return tables
     return bake_chebyshev(field, max_L=settings.max_L, grid=grid, illuminant=settings.illuminant,
                           domain=settings.domain.lower(), progress=progress, cancelled=cancelled)
 
@@ -141,6 +152,8 @@ class BakeJob:
     started: float = 0.0
     seconds: float = 0.0
     on_progress: Callable[[float, str], None] | None = None
+    #: pick the smallest L meeting the tolerance when applied (Fit Tables to Scene, Auto L)
+    pick_L: bool = False
 
     def __post_init__(self):
         self._cancel = threading.Event()
@@ -160,6 +173,8 @@ class BakeJob:
         return self._cancel.is_set()
 
     def run(self) -> None:
+        from ..precompute.gridspectrum import BakeCancelled
+
         self.state = 'RUNNING'
         self.started = time.perf_counter()
         try:
@@ -199,11 +214,33 @@ class BakeJob:
             self._thread.join(timeout)
 
 
-def new_job(material: bpy.types.Material) -> BakeJob:
-    """Snapshot the settings and load the field (main thread); raises BakeError."""
+def scene_fit(material: bpy.types.Material, scene=None, samples=None):
+    """Analyse the scene for the material and fit the domain (main thread); raises BakeError."""
+    from . import scene_analysis
+
+    s = material.chebdiff
+    scene = scene if scene is not None else bpy.context.scene
+    try:
+        if samples is None:
+            samples = scene_analysis.analyse_scene(scene, material, max_frames=s.scene_max_frames,
+                                                   frame_step=s.scene_frame_step,
+                                                   max_vertices=s.scene_max_vertices, frustum=s.scene_frustum)
+        return scene_analysis.fit_domain(samples, int(s.resolution), exponent=float(s.scene_grid_exponent))
+    except (scene_analysis.SceneAnalysisError, ValueError) as exc:
+        raise BakeError(str(exc)) from exc
+
+
+def new_job(material: bpy.types.Material, scene=None, samples=None) -> BakeJob:
+    """Snapshot the settings and load the field (main thread); raises BakeError.
+
+    Domain SCENE (Chebyshev) analyses ``scene`` (default: the context's) first, or uses
+    the given ``samples`` (:class:`scene_analysis.SceneSamples`).
+    """
     settings = settings_from_material(material)
+    if settings.domain == 'SCENE' and settings.method == 'CHEBYSHEV':
+        settings = replace(settings, scene_fit=scene_fit(material, scene, samples))
     field, messages = load_field(settings)
-    return BakeJob(material.name, settings, field, warnings=messages)
+    return BakeJob(material.name, settings, field, warnings=messages, pick_L=bool(material.chebdiff.auto_L))
 
 
 # ---------------------------------------------------------------------------------------
@@ -248,18 +285,89 @@ def update_material_settings(material: bpy.types.Material, quiet: bool = False) 
 
 
 def error_by_L(tables: Tables) -> list[float]:
-    errors = tables.meta.get("truncation_error_by_L")
-    if errors:
-        return [float(e) for e in errors]
-    return []
+    """``precompute.report.estimate_error_by_L``: the estimated error of L = 1…count tables,
+    relative to the peak (Method M: a bound on the w-approximation error at texel centres)."""
+    try:
+        from ..precompute.report import estimate_error_by_L
+
+        return [float(e) for e in estimate_error_by_L(tables)]
+    except Exception as exc:  # tables without what the estimate needs
+        print(f"chebdiff: no error estimate: {exc}")
+        errors = tables.meta.get("truncation_error_by_L")
+        return [float(e) for e in errors] if errors else []
 
 
-def apply_tables(material: bpy.types.Material, tables: Tables, build: bool = True) -> list:
+class _RecordedTables:
+    """What ``precompute.report.auto_L`` reads of Method M tables, from a tables record."""
+
+    def __init__(self, record: dict):
+        self.method = record.get("method", "chebyshev")
+        self.count = int(record.get("L", 0))
+        self.meta = dict(record.get("meta") or {})
+
+
+def pick_auto_L(material: bpy.types.Material, tables: Tables | None = None) -> tuple[int, bool] | None:
+    """(L, meets the tolerance) by ``precompute.report.auto_L`` for the material's tables."""
+    from ..precompute.report import auto_L
+
+    s = material.chebdiff
+    if tables is None:
+        record = table_images.tables_record(material)
+        if record is None:
+            return None
+        stub = _RecordedTables(record)
+        if stub.method == "chebyshev" and stub.meta.get("truncation_error_by_L"):
+            tables = stub
+        else:
+            tables = table_images.read_tables(material)
+            if tables is None:
+                return None
+    tolerance = float(s.error_tolerance)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        L = int(auto_L(tables, tolerance))
+    return L, not any(issubclass(w.category, UserWarning) for w in caught)
+
+
+def apply_auto_L(material: bpy.types.Material, tables: Tables | None = None) -> int | None:
+    """Set ``L`` to the smallest L meeting ``error_tolerance``; returns it (None: no tables)."""
+    picked = pick_auto_L(material, tables)
+    if picked is None:
+        return None
+    L, met = picked
+    s = material.chebdiff
+    note = f"no L meets the tolerance {s.error_tolerance:.1e}; using all {L} tables"
+    if s.L != L:
+        s.L = L
+    parts = [p for p in s.last_warning.split("; ") if p and not p.startswith("no L meets the tolerance")]
+    if not met:
+        parts.append(note)
+    if "; ".join(parts) != s.last_warning:
+        s.last_warning = "; ".join(parts)
+    return L
+
+
+def table_memory(record: dict, L: int) -> dict:
+    """Memory of L tables of a record: the table data (RGB per table, + RG w domain) at
+    float32 and float16 (``Tables.nbytes``), and the RGBA float32 images Blender holds."""
+    size = int(record.get("grid_size", 0))
+    texels = size * size
+    domain = bool(record.get("domain_image"))
+    return {
+        "float32": L * texels * 3 * 4 + (texels * 2 * 4 if domain else 0),
+        "float16": L * texels * 3 * 2 + (texels * 2 * 2 if domain else 0),
+        "images": memory_bytes(size, L, domain),
+    }
+
+
+def apply_tables(material: bpy.types.Material, tables: Tables, build: bool = True,
+                 pick_L: bool | None = None) -> list:
     """Store baked or loaded tables on the material; returns the images.
 
     Writes the images, the ``chebdiff_tables`` record on the material, the status
-    fields, clamps ``L`` to what exists, then builds the node tree. A missing
-    builder only leaves ``last_warning`` set (the tables are kept).
+    fields, clamps ``L`` to what exists (or, with ``pick_L`` — default: the Auto
+    setting — picks the smallest L meeting the tolerance), then builds the node tree.
+    A missing builder only leaves ``last_warning`` set (the tables are kept).
     """
     previous = table_images.tables_record(material)
     images = table_images.write_table_images(material.name, tables)
@@ -276,6 +384,14 @@ def apply_tables(material: bpy.types.Material, tables: Tables, build: bool = Tru
     s.method = 'TAYLOR' if tables.method == "taylor" else 'CHEBYSHEV'
     if s.L > tables.count:
         s.L = tables.count
+    if tables.domain == "scene":
+        s.domain = 'SCENE'
+        s.scene_outside = -1.0  # not checked yet
+    if pick_L if pick_L is not None else s.auto_L:
+        try:
+            apply_auto_L(material, tables)
+        except Exception as exc:
+            print(f"chebdiff: Auto L skipped: {exc}")
     if build:
         try:
             build_material(material, images)
@@ -301,7 +417,7 @@ def finish_job(material: bpy.types.Material | None, job: BakeJob) -> tuple[str, 
         return 'ERROR', f"bake of {material.name!r} failed: {s.last_error}"
     try:
         s.last_warning = "; ".join(job.warnings)
-        apply_tables(material, job.tables)
+        apply_tables(material, job.tables, pick_L=job.pick_L or bool(s.auto_L))
     except Exception as exc:
         traceback.print_exc()
         s.status = 'FAILED'
@@ -315,10 +431,16 @@ def finish_job(material: bpy.types.Material | None, job: BakeJob) -> tuple[str, 
 
 
 def bake_material(material: bpy.types.Material, progress: Callable[[float, str], None] | None = None,
-                  cancelled: Callable[[], bool] | None = None) -> tuple[str, str]:
-    """Synchronous bake (background mode, scripts, batch): returns (level, message)."""
+                  cancelled: Callable[[], bool] | None = None, scene=None, samples=None,
+                  pick_L: bool = False) -> tuple[str, str]:
+    """Synchronous bake (background mode, scripts, batch): returns (level, message).
+
+    Domain SCENE analyses ``scene`` (or takes ``samples``) first; ``pick_L`` picks the
+    smallest L meeting the tolerance afterwards (as Auto L does).
+    """
     try:
-        job = new_job(material)
+        job = new_job(material, scene, samples)
+        job.pick_L = job.pick_L or pick_L
     except BakeError as exc:
         material.chebdiff.status = 'FAILED' if material.chebdiff.status != 'DONE' else 'DONE'
         material.chebdiff.last_error = str(exc)

@@ -5,6 +5,13 @@
   an event timer polls it and applies the result on the main thread; progress in the
   status bar and the panel; Esc / right-click cancels. Background mode
   (``bpy.app.background``) or EXEC: synchronous.
+- ``chebdiff.fit_to_scene``: "Fit Tables to Scene": analyse the scene (:mod:`.scene_analysis`),
+  bake on the fitted domain (same modal / synchronous machinery as the bake), then
+  pick the smallest L meeting the tolerance.
+- ``chebdiff.check_coverage``: fraction of the current frame's directions outside the
+  baked domain (stored on the material, shown by the panel).
+- ``chebdiff.add_lab_setup``: the paper's Figure 1 lab setup (:func:`.screen.make_lab_setup`)
+  for the material's tables.
 - ``chebdiff.cancel_bake``: cancel a running bake (panel button).
 - ``chebdiff.apply_skin``: "Add Diffraction Skin" to the selected objects.
 - ``chebdiff.load_tables``: use tables from an .exr written by ``python -m precompute bake``.
@@ -15,7 +22,7 @@ from __future__ import annotations
 import os
 
 import bpy
-from bpy.props import BoolProperty, StringProperty
+from bpy.props import BoolProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
 from ..precompute import heightfield as hf
@@ -107,72 +114,23 @@ class CHEBDIFF_OT_import_heightfield(bpy.types.Operator, ImportHelper):
         return {'FINISHED'}
 
 
-class CHEBDIFF_OT_bake(bpy.types.Operator):
-    """Bake the diffraction lookup tables of the material (Esc or right-click cancels)"""
-
-    bl_idname = "chebdiff.bake"
-    bl_label = "Bake Diffraction Tables"
-    bl_options = {'REGISTER', 'UNDO'}
-
-    material: StringProperty(name="Material", default="", options={'SKIP_SAVE'})
+class _ModalBake:
+    """The modal part of a bake (a worker thread, an event timer polling it): shared by
+    Bake and Fit Tables to Scene."""
 
     _timer = None
     _job = None
 
-    @classmethod
-    def poll(cls, context):
-        return True
-
-    def _material(self, context):
-        material = target_material(context, self.material)
-        if material is None:
-            self.report({'ERROR'}, f"no material {self.material!r}" if self.material
-                        else "no material to bake (select an object with a material, or use Add Diffraction Skin)")
-        return material
-
-    def execute(self, context):
-        material = self._material(context)
-        if material is None:
-            return {'CANCELLED'}
-        if material.name in bake_job.ACTIVE_JOBS:
-            self.report({'ERROR'}, f"a bake of {material.name!r} is already running")
-            return {'CANCELLED'}
-        last = [-1]
-
-        def progress(fraction, message):
-            step = int(fraction * 10)
-            if step != last[0]:
-                last[0] = step
-                print(f"chebdiff: bake {material.name}: {fraction * 100:3.0f}% {message}", flush=True)
-
-        level, message = bake_job.bake_material(material, progress=progress)
-        self.report({level}, message)
-        return {'CANCELLED'} if level == 'ERROR' else {'FINISHED'}
-
-    def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
-            return self.execute(context)
-        material = self._material(context)
-        if material is None:
-            return {'CANCELLED'}
-        if material.name in bake_job.ACTIVE_JOBS:
-            self.report({'ERROR'}, f"a bake of {material.name!r} is already running")
-            return {'CANCELLED'}
-        try:
-            job = bake_job.new_job(material)
-        except bake_job.BakeError as exc:
-            material.chebdiff.last_error = str(exc)
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        self.material = material.name
+    def _start_modal(self, context, job):
+        self.material = job.material_name
         self._job = job
-        bake_job.ACTIVE_JOBS[material.name] = job
+        bake_job.ACTIVE_JOBS[job.material_name] = job
         job.start()
         wm = context.window_manager
         wm.progress_begin(0, 100)
         self._timer = wm.event_timer_add(0.2, window=context.window)
         wm.modal_handler_add(self)
-        self._status(context, f"chebdiff: baking {material.name} (Esc to cancel)")
+        self._status(context, f"chebdiff: baking {job.material_name} (Esc to cancel)")
         return {'RUNNING_MODAL'}
 
     @staticmethod
@@ -215,6 +173,205 @@ class CHEBDIFF_OT_bake(bpy.types.Operator):
         if self._timer is not None:
             context.window_manager.event_timer_remove(self._timer)
             context.window_manager.progress_end()
+
+
+def _sync_progress(material):
+    last = [-1]
+
+    def progress(fraction, message):
+        step = int(fraction * 10)
+        if step != last[0]:
+            last[0] = step
+            print(f"chebdiff: bake {material.name}: {fraction * 100:3.0f}% {message}", flush=True)
+
+    return progress
+
+
+class CHEBDIFF_OT_bake(_ModalBake, bpy.types.Operator):
+    """Bake the diffraction lookup tables of the material (Esc or right-click cancels)"""
+
+    bl_idname = "chebdiff.bake"
+    bl_label = "Bake Diffraction Tables"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    material: StringProperty(name="Material", default="", options={'SKIP_SAVE'})
+
+    @classmethod
+    def poll(cls, context):
+        return True
+
+    def _material(self, context):
+        material = target_material(context, self.material)
+        if material is None:
+            self.report({'ERROR'}, f"no material {self.material!r}" if self.material
+                        else "no material to bake (select an object with a material, or use Add Diffraction Skin)")
+        return material
+
+    def execute(self, context):
+        material = self._material(context)
+        if material is None:
+            return {'CANCELLED'}
+        if material.name in bake_job.ACTIVE_JOBS:
+            self.report({'ERROR'}, f"a bake of {material.name!r} is already running")
+            return {'CANCELLED'}
+        level, message = bake_job.bake_material(material, progress=_sync_progress(material), scene=context.scene)
+        self.report({level}, message)
+        return {'CANCELLED'} if level == 'ERROR' else {'FINISHED'}
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        material = self._material(context)
+        if material is None:
+            return {'CANCELLED'}
+        if material.name in bake_job.ACTIVE_JOBS:
+            self.report({'ERROR'}, f"a bake of {material.name!r} is already running")
+            return {'CANCELLED'}
+        try:
+            job = bake_job.new_job(material, context.scene)
+        except bake_job.BakeError as exc:
+            material.chebdiff.last_error = str(exc)
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        return self._start_modal(context, job)
+
+
+class CHEBDIFF_OT_fit_to_scene(_ModalBake, bpy.types.Operator):
+    """Analyse the scene's cameras, lights and objects over the frame range and bake tables fitted to the
+    directions they produce (cropped extent, finer texels, per-texel w range); then use the smallest L
+    that meets the error tolerance"""
+
+    bl_idname = "chebdiff.fit_to_scene"
+    bl_label = "Fit Tables to Scene"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    material: StringProperty(name="Material", default="", options={'SKIP_SAVE'})
+
+    def _prepare(self, context):
+        material = target_material(context, self.material)
+        if material is None:
+            self.report({'ERROR'}, "no material to fit (select an object wearing a Diffraction Skin)")
+            return None, None
+        if material.name in bake_job.ACTIVE_JOBS:
+            self.report({'ERROR'}, f"a bake of {material.name!r} is already running")
+            return None, None
+        s = material.chebdiff
+        if s.method != 'CHEBYSHEV':
+            s.method = 'CHEBYSHEV'
+            self.report({'INFO'}, "scene-fitted tables are Chebyshev tables: method set to Chebyshev")
+        if s.max_L > bake_job.MAX_CHEBYSHEV_L:
+            s.max_L = bake_job.MAX_CHEBYSHEV_L
+        previous = s.domain
+        s.domain = 'SCENE'
+        try:
+            job = bake_job.new_job(material, context.scene)
+        except bake_job.BakeError as exc:
+            s.domain = previous
+            s.last_error = str(exc)
+            self.report({'ERROR'}, str(exc))
+            return material, None
+        job.pick_L = True
+        fit = job.settings.scene_fit.meta
+        self.report({'INFO'}, f"scene analysed: {fit['samples']} direction pairs over frames "
+                              f"{fit['frame_start']}…{fit['frame_end']} (step {fit['frame_step']}), extent "
+                              f"{fit['extent']:.2f}, mean w width {fit['mean_w_width']:.2f}")
+        return material, job
+
+    def execute(self, context):
+        material, job = self._prepare(context)
+        if job is None:
+            return {'CANCELLED'}
+        job.on_progress = _sync_progress(material)
+        job.run()
+        level, message = bake_job.finish_job(material, job)
+        if level != 'ERROR':
+            message += f"; L = {material.chebdiff.L}"
+        self.report({level}, message)
+        return {'CANCELLED'} if level == 'ERROR' or job.state == 'CANCELLED' else {'FINISHED'}
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        material, job = self._prepare(context)
+        if job is None:
+            return {'CANCELLED'}
+        return self._start_modal(context, job)
+
+
+class CHEBDIFF_OT_check_coverage(bpy.types.Operator):
+    """Check whether the current frame's camera and lights stay inside the directions the tables were baked for"""
+
+    bl_idname = "chebdiff.check_coverage"
+    bl_label = "Check Coverage"
+
+    material: StringProperty(name="Material", default="", options={'SKIP_SAVE'})
+
+    def execute(self, context):
+        from . import scene_analysis
+
+        material = target_material(context, self.material)
+        if material is None or table_images.tables_record(material) is None:
+            self.report({'ERROR'}, "no baked material to check")
+            return {'CANCELLED'}
+        fraction = scene_analysis.check_coverage(context.scene, material)
+        if fraction > 0:
+            self.report({'WARNING'}, f"{fraction:.1%} of the directions at frame {context.scene.frame_current} "
+                                     f"lie outside what {material.name!r} was baked for: Fit Tables to Scene again")
+        else:
+            self.report({'INFO'}, f"frame {context.scene.frame_current}: every sampled direction is inside the "
+                                  f"baked domain of {material.name!r}")
+        redraw_panels(context)
+        return {'FINISHED'}
+
+
+class CHEBDIFF_OT_add_lab_setup(bpy.types.Operator):
+    """Add the paper's Figure 1 lab setup at the 3D cursor: a patch carrying this material's nanostructure,
+    a beam (sun) lighting it and a screen above it showing the diffraction pattern"""
+
+    bl_idname = "chebdiff.add_lab_setup"
+    bl_label = "Add Diffraction Screen (Lab Setup)"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    material: StringProperty(name="Material", default="", options={'SKIP_SAVE'})
+    incidence_deg: FloatProperty(name="Incidence (°)", description="Beam angle from the patch normal",
+                                 default=20.0, min=0.0, max=89.0)
+    screen_height: FloatProperty(name="Screen Height", description="Distance of the screen above the patch",
+                                 default=1.0, min=1e-3, subtype='DISTANCE')
+    screen_size: FloatProperty(name="Screen Size", description="Side of the square screen", default=3.0,
+                               min=1e-3, subtype='DISTANCE')
+    gain: FloatProperty(name="Gain (RU)", description="0: the material's gain", default=0.0, min=0.0)
+
+    @classmethod
+    def poll(cls, context):
+        return True
+
+    def execute(self, context):
+        from . import screen
+
+        material = target_material(context, self.material)
+        if material is None or not has_tables(material):
+            self.report({'ERROR'}, "the lab setup needs a material with baked tables (Bake first)")
+            return {'CANCELLED'}
+        record = table_images.tables_record(material)
+        images = table_images.table_images(material)
+        s = material.chebdiff
+        gain = self.gain if self.gain > 0 else float(s.gain_ru)
+        try:
+            patch, beam, screen_obj, screen_material = screen.make_lab_setup(
+                context.scene, images, record, origin=tuple(context.scene.cursor.location),
+                incidence_deg=self.incidence_deg, screen_height=self.screen_height, screen_size=self.screen_size,
+                gain=gain, L=int(s.L), collection=context.collection)
+        except Exception as exc:
+            self.report({'ERROR'}, f"lab setup failed: {type(exc).__name__}: {exc}")
+            return {'CANCELLED'}
+        for obj in context.view_layer.objects:
+            obj.select_set(False)
+        for obj in (patch, beam, screen_obj):
+            obj.select_set(True)
+        context.view_layer.objects.active = screen_obj
+        self.report({'INFO'}, f"lab setup for {material.name!r}: {patch.name}, {beam.name}, {screen_obj.name} "
+                              f"({screen_material.name})")
+        return {'FINISHED'}
 
 
 class CHEBDIFF_OT_cancel_bake(bpy.types.Operator):
@@ -329,7 +486,7 @@ class CHEBDIFF_OT_load_tables(bpy.types.Operator, ImportHelper):
         s = material.chebdiff
         s.max_L = tables.count
         s.resolution = tables.grid.size
-        s.domain = 'REACHABLE' if tables.domain == "reachable" else 'PAPER'
+        s.domain = {"reachable": 'REACHABLE', "scene": 'SCENE'}.get(tables.domain, 'PAPER')
         level = 'WARNING' if s.last_warning else 'INFO'
         self.report({level}, f"loaded {tables.count} {tables.method} tables ({tables.grid.size}²) from "
                              f"{os.path.basename(path)} into {material.name!r}"
@@ -379,6 +536,9 @@ class CHEBDIFF_OT_remove_skin(bpy.types.Operator):
 CLASSES = (
     CHEBDIFF_OT_import_heightfield,
     CHEBDIFF_OT_bake,
+    CHEBDIFF_OT_fit_to_scene,
+    CHEBDIFF_OT_check_coverage,
+    CHEBDIFF_OT_add_lab_setup,
     CHEBDIFF_OT_cancel_bake,
     CHEBDIFF_OT_apply_skin,
     CHEBDIFF_OT_load_tables,

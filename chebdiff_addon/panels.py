@@ -98,18 +98,15 @@ def draw_diffraction(layout, context, material) -> None:
 
     box = layout.box()
     box.label(text="Shading", icon='SHADING_RENDERED')
-    box.prop(s, "L")
+    row = box.row(align=True)
+    sub = row.row(align=True)
+    sub.enabled = not s.auto_L
+    sub.prop(s, "L")
+    row.prop(s, "auto_L", toggle=True)
+    if s.auto_L:
+        box.prop(s, "error_tolerance")
     if record is not None:
-        L = min(s.L, int(record.get("L", s.L)))
-        errors = s.error_by_L()
-        if errors and 1 <= L <= len(errors):
-            box.label(text=f"Estimated error at L = {L}: {errors[L - 1]:.1e} of the peak")
-        elif record.get("method") == "taylor":
-            digits = record.get("meta", {}).get("digits_lost")
-            if digits is not None:
-                box.label(text=f"Taylor sum loses about {float(digits):.1f} digits")
-        memory = bake_job.memory_bytes(int(record.get("grid_size", 0)), L, bool(record.get("domain_image")))
-        box.label(text=f"Texture memory at L = {L}: {bake_job.format_bytes(memory)}")
+        draw_error_and_memory(box, s, record)
     else:
         memory = bake_job.memory_bytes(s.resolution, min(s.L, s.max_L), s.domain != 'PAPER')
         box.label(text=f"Texture memory (estimate): {bake_job.format_bytes(memory)}")
@@ -127,6 +124,74 @@ def draw_diffraction(layout, context, material) -> None:
         col.prop(s, f"light_{i}")
     if scene_settings is not None:
         layout.prop(scene_settings, "viewport_preview", icon='HIDE_OFF')
+
+    draw_scene_fit(layout.box(), s, material, record, job is not None)
+
+    box = layout.box()
+    box.label(text="Lab Setup (paper, Figure 1)", icon='LIGHT_SUN')
+    row = box.row()
+    row.enabled = images is not None
+    row.operator("chebdiff.add_lab_setup", icon='MESH_PLANE').material = material.name
+
+
+def draw_error_and_memory(box, s, record) -> None:
+    """The estimated error and the memory of the L in use (values stored at bake time)."""
+    L = max(1, min(s.L, int(record.get("L", s.L))))
+    errors = s.error_by_L()
+    col = box.column(align=True)
+    if errors and 1 <= L <= len(errors):
+        error = errors[L - 1]
+        meets = error <= s.error_tolerance
+        col.label(text=f"Estimated error at L = {L}: {error:.1e} of the peak"
+                       + ("" if not s.auto_L else (" (meets the tolerance)" if meets else " (above the tolerance)")),
+                  icon='CHECKMARK' if meets else 'INFO')
+        if record.get("method") == "taylor":
+            col.label(text="Estimate: the tail of the stored Taylor terms", icon='BLANK1')
+        else:
+            col.label(text="Bound on the w-approximation error at the texel", icon='BLANK1')
+            col.label(text="centres, relative to the brightest table value", icon='BLANK1')
+            col.label(text="(the lookup between texels is not included)", icon='BLANK1')
+    elif record.get("method") == "taylor":
+        digits = record.get("meta", {}).get("digits_lost")
+        if digits is not None:
+            col.label(text=f"Taylor sum loses about {float(digits):.1f} digits")
+    memory = bake_job.table_memory(record, L)
+    col = box.column(align=True)
+    col.label(text=f"Table memory at L = {L}: {bake_job.format_bytes(memory['float32'])} float32, "
+                   f"{bake_job.format_bytes(memory['float16'])} float16", icon='MEMORY')
+    col.label(text=f"As Blender RGBA float images: {bake_job.format_bytes(memory['images'])}", icon='BLANK1')
+
+
+def draw_scene_fit(box, s, material, record, running: bool) -> None:
+    """Fit Tables to Scene, what was fitted, and the coverage check (never computed here)."""
+    box.label(text="Scene Fit", icon='SCENE_DATA')
+    col = box.column(align=True)
+    col.prop(s, "scene_max_frames")
+    col.prop(s, "scene_frame_step")
+    col.prop(s, "scene_max_vertices")
+    col = box.column(align=True)
+    col.prop(s, "scene_grid_exponent")
+    col.prop(s, "scene_frustum")
+    row = box.row(align=True)
+    row.enabled = not running
+    row.operator("chebdiff.fit_to_scene", icon='VIEW_CAMERA').material = material.name
+    fit = (record or {}).get("meta", {}).get("scene_fit") if record else None
+    if record is None or record.get("domain") != "scene":
+        return
+    if fit:
+        col = box.column(align=True)
+        col.label(text=f"Fitted to frames {fit.get('frame_start')}…{fit.get('frame_end')} "
+                       f"(step {fit.get('frame_step')}, {len(fit.get('frames', []))} sampled)", icon='INFO')
+        col.label(text=f"{fit.get('samples', 0)} direction pairs; extent {float(fit.get('extent', 2)):.2f}, "
+                       f"mean w width {float(fit.get('mean_w_width', 2)):.2f} (paper: 2, 2)", icon='BLANK1')
+    row = box.row(align=True)
+    row.operator("chebdiff.check_coverage", icon='VIEWZOOM').material = material.name
+    row.prop(s, "scene_check_on_frame_change", text="", icon='TIME')
+    if s.scene_outside > 0:
+        _wrapped(box, f"The scene has moved outside what was baked: {s.scene_outside:.1%} of the directions at "
+                      f"frame {s.scene_outside_frame} (Fit Tables to Scene again)", 'ERROR')
+    elif s.scene_outside == 0:
+        box.label(text=f"Frame {s.scene_outside_frame}: inside the baked domain", icon='CHECKMARK')
 
 
 class CHEBDIFF_PT_material(bpy.types.Panel):

@@ -48,6 +48,19 @@ def _L_update(self, context):
     _shading_update(self, context)
 
 
+def _auto_L_update(self, context):
+    """Auto L on, or its tolerance changed: pick the smallest L meeting the tolerance."""
+    material = self.id_data
+    if not self.auto_L or not isinstance(material, bpy.types.Material) or TABLES_PROPERTY not in material:
+        return
+    from . import bake_job
+
+    try:
+        bake_job.apply_auto_L(material)
+    except Exception as exc:  # editing a setting never raises
+        print(f"chebdiff: Auto L skipped: {exc}")
+
+
 def _resolution_update(self, context):
     if self.resolution % 2 == 0:  # the texel grid is 2N+1 wide
         self.resolution += 1
@@ -118,9 +131,46 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
         items=[
             ('PAPER', "Paper", "Chebyshev interval [-2, 0] everywhere, as in the paper"),
             ('REACHABLE', "Reachable", "Per-texel interval of the w that directions can reach (faster convergence)"),
+            ('SCENE', "Scene", "Cropped grid and per-texel w intervals fitted to the scene's cameras, lights and "
+                               "objects over the frame range (Fit Tables to Scene)"),
         ],
         default='PAPER',
     )
+    # --- scene fit (domain SCENE) --------------------------------------------------
+    scene_max_frames: IntProperty(
+        name="Frames Sampled", description="At most this many frames of the frame range are analysed",
+        default=24, min=1, max=1000, soft_max=100,
+    )
+    scene_frame_step: IntProperty(
+        name="Frame Step", description="Analyse every k-th frame (0: automatic, spread over the frame range)",
+        default=0, min=0, soft_max=50,
+    )
+    scene_max_vertices: IntProperty(
+        name="Vertices per Object", description="At most this many vertices (corners) of each object are analysed",
+        default=2000, min=1, soft_max=20000,
+    )
+    scene_frustum: BoolProperty(
+        name="Camera Frustum", description="Keep only surface points inside the camera's view", default=True,
+    )
+    scene_grid_exponent: FloatProperty(
+        name="Grid Exponent",
+        description="Texel spacing of the fitted grid, u = E·(i/N)^p (5 as in the paper crowds texels at the "
+                    "specular centre; 2 spreads them over the cropped extent)",
+        default=2.0, min=1.0, max=8.0,
+    )
+    scene_check_on_frame_change: BoolProperty(
+        name="Check on Frame Change",
+        description="Check the coverage of scene-fitted tables after frame changes (throttled, and only while "
+                    "one check is cheap)",
+        default=True,
+    )
+    scene_outside: FloatProperty(
+        name="Outside Baked Domain", description="Fraction of the last checked frame's directions outside the "
+                                                 "baked domain (-1: not checked)",
+        default=-1.0,
+    )
+    scene_outside_frame: IntProperty(name="Checked Frame", default=0)
+    scene_check_seconds: FloatProperty(name="Check Time (s)", default=0.0)
     illuminant: EnumProperty(
         name="Illuminant",
         items=[
@@ -137,6 +187,18 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
         name="Tables Used",
         description="Tables the shader sums (L); at most the number baked (Taylor: odd)",
         default=2, min=1, max=199, soft_max=8, update=_L_update,
+    )
+    auto_L: BoolProperty(
+        name="Auto",
+        description="Use the smallest L whose estimated error (relative to the peak) is within the tolerance",
+        default=False, update=_auto_L_update,
+    )
+    error_tolerance: FloatProperty(
+        name="Tolerance",
+        description="Error allowed for Auto L: bound on the w-approximation error at the texel centres, "
+                    "relative to the brightest table value (the specular peak)",
+        default=0.02, min=1e-6, max=1.0, soft_min=1e-4, soft_max=0.2, precision=4, step=0.1,
+        update=_auto_L_update,
     )
     orientation_deg: FloatProperty(
         name="Orientation", description="Rotation of the nanostructure about the normal, in degrees",
