@@ -314,12 +314,12 @@ class CHEBDIFF_OT_check_coverage(bpy.types.Operator):
             self.report({'ERROR'}, "no baked material to check")
             return {'CANCELLED'}
         fraction = scene_analysis.check_coverage(context.scene, material)
-        if fraction > 0:
+        if fraction > scene_analysis.OUTSIDE_WARN:
             self.report({'WARNING'}, f"{fraction:.1%} of the directions at frame {context.scene.frame_current} "
                                      f"lie outside what {material.name!r} was baked for: Fit Tables to Scene again")
         else:
-            self.report({'INFO'}, f"frame {context.scene.frame_current}: every sampled direction is inside the "
-                                  f"baked domain of {material.name!r}")
+            self.report({'INFO'}, f"frame {context.scene.frame_current}: {fraction:.1%} of the sampled directions "
+                                  f"outside the baked domain of {material.name!r}")
         redraw_panels(context)
         return {'FINISHED'}
 

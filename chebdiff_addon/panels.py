@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import bake_job, table_images
+from . import bake_job, scene_analysis, table_images
 
 
 def _progress(layout, fraction: float, text: str) -> None:
@@ -187,11 +187,12 @@ def draw_scene_fit(box, s, material, record, running: bool) -> None:
     row = box.row(align=True)
     row.operator("chebdiff.check_coverage", icon='VIEWZOOM').material = material.name
     row.prop(s, "scene_check_on_frame_change", text="", icon='TIME')
-    if s.scene_outside > 0:
+    if s.scene_outside > scene_analysis.OUTSIDE_WARN:
         _wrapped(box, f"The scene has moved outside what was baked: {s.scene_outside:.1%} of the directions at "
                       f"frame {s.scene_outside_frame} (Fit Tables to Scene again)", 'ERROR')
-    elif s.scene_outside == 0:
-        box.label(text=f"Frame {s.scene_outside_frame}: inside the baked domain", icon='CHECKMARK')
+    elif s.scene_outside >= 0:
+        box.label(text=f"Frame {s.scene_outside_frame}: inside the baked domain ({s.scene_outside:.1%} outside)",
+                  icon='CHECKMARK')
 
 
 class CHEBDIFF_PT_material(bpy.types.Panel):

@@ -49,8 +49,18 @@ CHECK_MAX_VERTICES = 400
 CHECK_THROTTLE_S = 1.0
 #: ... and only while one check costs less than this (seconds); otherwise only on demand.
 CHECK_CHEAP_S = 0.05
-#: Tolerance on w and on the extent when deciding "outside" (float32 storage of the domain).
-OUTSIDE_TOL = 1e-5
+#: Slack on w and on the extent when deciding "outside": a lookup that clamps w by less
+#: than this changes the colour little (and the float32 domain image rounds anyway).
+OUTSIDE_TOL = 0.01
+#: The panel warns above this fraction of directions outside the baked domain.
+OUTSIDE_WARN = 0.01
+#: The add-on's fit: per-texel w intervals widened by this on both sides and dilated by
+#: this many texels, so that directions *between* the sampled vertices and frames stay
+#: inside (measured on demo.blend at 201²: 88 % of the in-between directions inside with
+#: fit_scene_domain's defaults 0.02 / 1, 97 % with 0.05 / 2, for a mean w width of 0.30
+#: instead of 0.20; the paper's is 2).
+FIT_W_MARGIN = 0.05
+FIT_DILATE = 2
 SHADEABLE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
 
 
@@ -384,11 +394,12 @@ class SceneFit:
     meta: dict
 
 
-def fit_domain(samples: SceneSamples, resolution: int, exponent: float = 5.0, **kwargs) -> SceneFit:
+def fit_domain(samples: SceneSamples, resolution: int, exponent: float = 2.0, w_margin: float = FIT_W_MARGIN,
+               dilate: int = FIT_DILATE, **kwargs) -> SceneFit:
     from ..precompute.scene_domain import fit_scene_domain
 
     u, v, w = samples.uvw()
-    domain = fit_scene_domain(u, v, w, resolution, exponent=exponent, **kwargs)
+    domain = fit_scene_domain(u, v, w, resolution, exponent=exponent, w_margin=w_margin, dilate=dilate, **kwargs)
     meta = samples.meta()
     width = domain.w_range[..., 1] - domain.w_range[..., 0]
     meta.update({
@@ -399,6 +410,8 @@ def fit_domain(samples: SceneSamples, resolution: int, exponent: float = 5.0, **
         "mean_w_width": float(domain.mean_w_width),
         "max_w_width": float(width.max()),
         "supported_texels": int(np.count_nonzero(domain.supported)),
+        "w_margin": float(w_margin),
+        "dilate": int(dilate),
     })
     return SceneFit(domain, meta)
 
@@ -450,6 +463,9 @@ def outside_fraction(record: dict, w_range, u, v, w) -> float:
 def scene_outside_baked_domain(scene, material, max_vertices: int = CHECK_MAX_VERTICES) -> float:
     """Fraction of the current frame's sampled (u, v, w) outside what the tables were baked for.
 
+    Outside: max(|u|, |v|) beyond the grid's extent, or w beyond the bilinearly looked-up
+    [w_lo, w_hi] of the domain image, by more than :data:`OUTSIDE_TOL`. Costs one
+    evaluated mesh per object and a few array operations (no frame change, no bake).
     0 for tables without a cropped or per-texel domain (the paper's covers every
     direction) and when the scene shows nothing of the material.
     """
