@@ -17,7 +17,8 @@ does the bakes: the full paper domain at ``--full-resolution`` sets the target e
 (the smallest L within 10 % of its best), then scene-fitted grids (exponents 5 and 2)
 and full-domain grids of every size in ``--sizes``; the cheapest of each kind that
 meets the target is reported (with the add-on's w margin, ``FIT_W_MARGIN``; the texel
-dilation is measure_scene_gain's, 1, where the add-on uses ``FIT_DILATE`` = 2). Error: p95 of |ΔXYZ| relative to the p99.5 Y of BR.
+dilation is measure_scene_gain's, 1); then the add-on's own fit (``scene_analysis.fit_domain``:
+texel dilation ``fit_dilate(size)``) at each size. Error: p95 of |ΔXYZ| relative to the p99.5 Y of BR.
 """
 from __future__ import annotations
 
@@ -56,6 +57,9 @@ def main(argv=None) -> int:
     parser.add_argument("--max-vertices", type=int, default=2000)
     parser.add_argument("--eval-pairs", type=int, default=1500)
     parser.add_argument("--field-size", type=int, default=0, help="built-in field size (0: the material's)")
+    parser.add_argument("--addon-dilate", default="",
+                        help="also bake the add-on's own fit (scene_analysis.fit_domain) with these texel dilations, "
+                             "e.g. 2,4 (default: fit_dilate(size), the add-on's choice)")
     parser.add_argument("--json", default="")
     args = parser.parse_args(argv)
 
@@ -103,6 +107,31 @@ def main(argv=None) -> int:
                                            full_resolution=args.full_resolution, sizes=sizes, max_L=args.max_L,
                                            eval_wi=ewi[pick], eval_wv=ewv[pick], w_margin=analysis.FIT_W_MARGIN,
                                            log=lambda m: print(f"  {m}", flush=True))
+    addon_best = None
+    errors_module, reference = sub("precompute.errors"), sub("precompute.reference")
+    spectra = sub("precompute.spectra")
+    ref = reference.reference_xyz(field.heights_um, field.pixel_size_um, ewi[pick], ewv[pick],
+                                  spectra.spectral_weights("E"))
+    scale = errors_module.reference_scale(ref)
+    for size in sizes:
+        dilations = [int(x) for x in args.addon_dilate.split(",")] if args.addon_dilate else [analysis.fit_dilate(size)]
+        for dilate in dilations:
+            fit = analysis.fit_domain(samples, size, exponent=2.0, dilate=dilate)
+            t1 = time.perf_counter()
+            tables = fit.domain.bake(field, args.max_L)
+            bake_s = time.perf_counter() - t1
+            cover = scene_domain.coverage(fit.domain, *scene_domain.scene_uvw(ewi[pick], ewv[pick]))
+            errs = [float(np.percentile(errors_module.relative_error(tables.evaluate(ewi[pick], ewv[pick], L), ref,
+                                                                      scale), 95)) for L in range(1, args.max_L + 1)]
+            print(f"  add-on fit {size}², dilate {dilate}: bake {bake_s:.1f} s, w intervals hold {cover:.1%}, "
+                  f"p95 by L " + ", ".join(f"{e:.1e}" for e in errs), flush=True)
+            for L, e in enumerate(errs, 1):
+                if e <= gain.target_p95:
+                    c = scene_domain.Config("scene", size, fit.domain.extent, L, tables.nbytes(4, L), bake_s, e,
+                                            e, e, fit.domain.mean_w_width, 2.0)
+                    if addon_best is None or c.bytes_float32 < addon_best[0].bytes_float32:
+                        addon_best = (c, dilate)
+                    break
     print(f"\nfield {field.heights_um.shape[1]}×{field.heights_um.shape[0]} px, target p95 error "
           f"{gain.target_p95 * 100:.2f} % (paper domain, {gain.baseline.resolution}², L = {gain.baseline.L}); "
           f"scene grid's w intervals hold {gain.coverage:.1%} of the error's pairs\n")
@@ -111,6 +140,11 @@ def main(argv=None) -> int:
     print(_row("paper domain, baseline", gain.baseline))
     print(_row("paper domain, cheapest at the target", gain.best_full))
     print(_row("scene-fitted, cheapest at the target", gain.best_scene))
+    if addon_best is not None:
+        print(_row(f"add-on fit (dilate {addon_best[1]}), cheapest at the target", addon_best[0]))
+        base = gain.best_full or gain.baseline
+        print(f"\nadd-on fit vs cheapest paper domain: {addon_best[0].bytes_float32 / base.bytes_float32:.1%} of the "
+              f"memory, L {base.L} → {addon_best[0].L}")
     results = {"pairs_fit": samples.count, "pairs_error": int(len(pick)), "analysis_s": analyse_s,
                "target_p95": gain.target_p95, "coverage": gain.coverage}
     for key in ("baseline", "best_full", "best_scene"):

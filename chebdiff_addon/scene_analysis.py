@@ -55,12 +55,17 @@ OUTSIDE_TOL = 0.01
 #: The panel warns above this fraction of directions outside the baked domain.
 OUTSIDE_WARN = 0.01
 #: The add-on's fit: per-texel w intervals widened by this on both sides and dilated by
-#: this many texels, so that directions *between* the sampled vertices and frames stay
-#: inside (measured on demo.blend at 201²: 88 % of the in-between directions inside with
-#: fit_scene_domain's defaults 0.02 / 1, 97 % with 0.05 / 2, for a mean w width of 0.30
-#: instead of 0.20; the paper's is 2).
+#: :func:`fit_dilate` texels, so that directions *between* the sampled vertices and frames
+#: stay inside. Measured on demo.blend (benchmarks/scene_fit_gain.py, error at the frames
+#: half-way between the analysed ones): with fit_scene_domain's defaults (0.02, 1 texel) the
+#: intervals of a 501² grid hold 88 % of those directions and the error stalls at 0.5 %;
+#: with 0.05 and 2 / 4 / 8 texels, 93 / 98 / 99.6 % and 0.43 / 0.25 / 0.23 %.
 FIT_W_MARGIN = 0.05
-FIT_DILATE = 2
+
+
+def fit_dilate(resolution: int) -> int:
+    """Texels of dilation for a grid of ``resolution``: about one per 100 (at least 2)."""
+    return max(2, int(round(resolution / 100)))
 SHADEABLE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
 
 
@@ -395,9 +400,10 @@ class SceneFit:
 
 
 def fit_domain(samples: SceneSamples, resolution: int, exponent: float = 2.0, w_margin: float = FIT_W_MARGIN,
-               dilate: int = FIT_DILATE, **kwargs) -> SceneFit:
+               dilate: int | None = None, **kwargs) -> SceneFit:
     from ..precompute.scene_domain import fit_scene_domain
 
+    dilate = fit_dilate(resolution) if dilate is None else int(dilate)
     u, v, w = samples.uvw()
     domain = fit_scene_domain(u, v, w, resolution, exponent=exponent, w_margin=w_margin, dilate=dilate, **kwargs)
     meta = samples.meta()

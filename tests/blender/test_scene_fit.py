@@ -192,6 +192,27 @@ def test_fit_to_scene(empty_scene, bpy_module, fitted):
     assert bpy.ops.chebdiff.check_coverage(material=material.name) == {'FINISHED'}
 
 
+def test_frame_change_check_is_throttled_and_cheap_only(empty_scene, bpy_module, fitted):
+    bpy = bpy_module
+    sa = _analysis(empty_scene)
+    scene, grid, material, sun, camera = fitted
+    s = material.chebdiff
+    assert sa._on_frame_change not in bpy.app.handlers.frame_change_post  # background: no handler
+    s.scene_outside, s.scene_check_seconds = -1.0, 0.0
+    sa._Throttle.last = 0.0
+    sa._deferred_check()  # what the timer armed by a frame change runs
+    assert s.scene_outside >= 0.0 and 0.0 < s.scene_check_seconds < 5.0
+    s.scene_outside = -1.0
+    sa._deferred_check()  # within the throttle interval: re-armed, not run
+    assert s.scene_outside == -1.0 and bpy.app.timers.is_registered(sa._deferred_check)
+    bpy.app.timers.unregister(sa._deferred_check)
+    sa._Throttle.armed = False
+    sa._Throttle.last = 0.0
+    s.scene_check_seconds = 10 * sa.CHECK_CHEAP_S  # too slow to run unasked
+    sa._deferred_check()
+    assert s.scene_outside == -1.0
+
+
 def test_scene_tables_match_reference_and_save(empty_scene, bpy_module, fitted):
     """The add-on's scene bake against Method BR at the scene's own directions, and the
     gain over full-domain tables at equal error (precompute.scene_domain.measure_scene_gain)."""
