@@ -538,7 +538,7 @@ def _deferred_check():
         except Exception as exc:  # never break playback over a check
             print(f"chebdiff: coverage check of {material.name!r} skipped: {exc}")
     for window in getattr(bpy.context.window_manager, "windows", []):
-        for area in window.screen.areas:
+        for area in (window.screen.areas if window.screen is not None else []):
             if area.type in {'PROPERTIES', 'VIEW_3D'}:
                 area.tag_redraw()
     return None
