@@ -364,3 +364,41 @@ def test_add_lab_setup(empty_scene, bpy_module, tmp_path):
     pixels = np.empty(image.size[0] * image.size[1] * 4, dtype=np.float32)
     image.pixels.foreach_get(pixels)
     assert pixels.reshape(-1, 4)[:, :3].max() > 0.05
+
+
+class _DirectionRecorder:
+    """Stands in for Tables in test_material_render.expected_pixels to collect its directions."""
+
+    def __init__(self):
+        self.wi, self.wv = [], []
+
+    def evaluate(self, wi, wv, L=None, f0=None):
+        self.wi.append(np.array(wi))
+        self.wv.append(np.array(wv))
+        return np.zeros_like(np.asarray(wi, dtype=np.float64))
+
+
+@pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
+def test_scene_domain_renders_like_the_evaluator(osl, empty_scene, bpy_module, tmp_path):
+    """Cycles (nodes and OSL) with scene-fitted tables (cropped extent, exponent 2, per-texel w)
+    against Tables.evaluate, pixel by pixel (the harness of test_material_render)."""
+    import test_material_render as harness
+
+    bpy = bpy_module
+    ext = empty_scene
+    recorder = _DirectionRecorder()
+    harness.expected_pixels(recorder)
+    wi, wv = np.concatenate(recorder.wi), np.concatenate(recorder.wv)
+    scene_domain = _pc(ext, "scene_domain")
+    field = _pc(ext, "heightfield").finger_nanostructure(FIELD_PX, 0.1, height_um=0.08)
+    domain = scene_domain.fit_scene_domain(*scene_domain.scene_uvw(wi, wv), 51, exponent=2.0, w_margin=0.05,
+                                           dilate=2)
+    assert domain.extent < 2.0 and domain.mean_w_width < 1.0
+    tables = domain.bake(field, 6)
+    assert tables.domain == "scene" and tables.grid.extent == domain.extent
+    material, _, _ = harness.build_scene(bpy, ext, tables, "CYCLES", osl=osl)
+    harness.silence_base(material)
+    pixels = harness.render_pixels(bpy, tmp_path / "scene.exr")
+    result = harness.compare(pixels, harness.expected_pixels(tables))
+    print(f"scene domain/{'osl' if osl else 'nodes'}: {result}")
+    assert result["peak"] > 0.05 and result["ok"], result
