@@ -13,7 +13,7 @@ import sys
 
 import bpy
 
-from . import bake_job
+from . import bake_job, table_images
 
 PROG = "blender -b FILE.blend -c chebdiff"
 
@@ -55,6 +55,12 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--resolution", type=int, metavar="R", help="table resolution (odd)")
     bake.add_argument("--method", choices=("chebyshev", "taylor"), help="Method M (chebyshev) or B (taylor)")
     bake.add_argument("--illuminant", metavar="NAME|FILE", help="E, D65, A or a spectrum CSV file")
+    bake.add_argument("--fit-scene", action="store_true",
+                      help="fit the tables to the scene's cameras and lights over the frame range (Chebyshev, "
+                           "domain Scene) and use the smallest L meeting --tolerance (unless -L is given)")
+    bake.add_argument("--auto-L", action="store_true", help="turn Auto L on (smallest L meeting --tolerance)")
+    bake.add_argument("--tolerance", type=float, metavar="TOL",
+                      help="error tolerance for Auto L, relative to the peak (default: the material's, 0.02)")
     bake.add_argument("--save", action="store_true", help="save the .blend file afterwards")
     bake.add_argument("--save-as", metavar="FILE", help="save to this .blend file afterwards")
     return parser
@@ -92,6 +98,17 @@ def _configure(material, args) -> None:
         else:
             s.illuminant = 'FILE'
             s.illuminant_path = os.path.abspath(args.illuminant)
+    if args.tolerance is not None:
+        if not args.tolerance > 0:
+            raise ValueError(f"--tolerance must be positive, got {args.tolerance}")
+        s.error_tolerance = args.tolerance
+    if args.fit_scene:
+        s.method = 'CHEBYSHEV'
+        s.domain = 'SCENE'
+        if s.max_L > bake_job.MAX_CHEBYSHEV_L:
+            s.max_L = bake_job.MAX_CHEBYSHEV_L
+    if args.auto_L:
+        s.auto_L = True
     if args.L is not None:
         if args.max_L is None and args.L > s.max_L:
             s.max_L = args.L
@@ -160,10 +177,20 @@ def bake_command(args) -> int:
             last[0] = step
             print(f"chebdiff: {fraction * 100:5.1f}% {message}", flush=True)
 
-    level, message = bake_job.bake_material(material, progress=progress)
+    level, message = bake_job.bake_material(material, progress=progress,
+                                            pick_L=bool(args.fit_scene and args.L is None))
     if level == 'ERROR':
         return _fail(message)
     print(f"chebdiff: {message}", flush=True)
+    record = table_images.tables_record(material) or {}
+    fit = record.get("meta", {}).get("scene_fit")
+    if fit:
+        print(f"chebdiff: fitted to frames {fit['frame_start']}…{fit['frame_end']} (step {fit['frame_step']}), "
+              f"{fit['samples']} direction pairs, extent {fit['extent']:.3f}, mean w width "
+              f"{fit['mean_w_width']:.3f}", flush=True)
+    errors = s.error_by_L()
+    if errors and 1 <= s.L <= len(errors):
+        print(f"chebdiff: L = {s.L}, estimated error {errors[s.L - 1]:.2e} of the peak", flush=True)
     if args.save or args.save_as:
         target = os.path.abspath(args.save_as) if args.save_as else bpy.data.filepath
         if not target:

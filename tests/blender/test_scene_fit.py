@@ -402,3 +402,18 @@ def test_scene_domain_renders_like_the_evaluator(osl, empty_scene, bpy_module, t
     result = harness.compare(pixels, harness.expected_pixels(tables))
     print(f"scene domain/{'osl' if osl else 'nodes'}: {result}")
     assert result["peak"] > 0.05 and result["ok"], result
+
+
+def test_batch_fit_scene(empty_scene, bpy_module, capsys):
+    bpy = bpy_module
+    scene, grid, material, sun, camera = _scene(bpy)
+    batch = empty_scene.chebdiff_addon.batch
+    code = batch.main(["bake", "--object", "Patch", "--fit-scene", "--resolution", "51", "--max-L", "4",
+                       "--tolerance", "0.05"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    s = material.chebdiff
+    assert s.domain == 'SCENE' and s.error_tolerance == pytest.approx(0.05)
+    assert "fitted to frames 1…47 (step 2)" in out and f"L = {s.L}, estimated error" in out
+    errors = s.error_by_L()
+    assert s.L == next(L for L, e in enumerate(errors, 1) if e <= s.error_tolerance)
