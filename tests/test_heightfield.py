@@ -21,7 +21,6 @@ from precompute.heightfield import (
     sinusoidal_grating,
 )
 
-SHARED_DATA = Path(__file__).parents[1] / ".." / "shared" / "data"
 
 # Fine pixels and small heights: no plausibility warning is expected.
 DX = 0.05
@@ -420,10 +419,8 @@ def test_finger_nanostructure():
 
 # ----------------------------------------------------------------- real data
 
-def test_real_xenopeltis_sample():
-    path = SHARED_DATA / "xenopeltis_unicolor_100.png"
-    if not path.exists():
-        pytest.skip(f"shared test data not found at {path}")
+def test_real_xenopeltis_sample(sunbeam_path):
+    path = sunbeam_path
     # dx = 0.1 µm is slightly coarser than λmin/4 = 0.095 µm: the Nyquist warning fires.
     with pytest.warns(HeightFieldWarning, match="Nyquist"):
         hf = load_heightfield(path, pixel_size_um=0.1, height_um=0.44)

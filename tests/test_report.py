@@ -142,8 +142,6 @@ def test_report_refuses_bad_input(tmp_path):
 
 
 def test_cli_has_report_subcommand():
-    if not (ROOT / "precompute" / "cli.py").is_file():
-        pytest.skip("precompute/cli.py not there yet")
     proc = subprocess.run([sys.executable, "-m", "precompute", "report", "--help"], capture_output=True, text=True,
                           cwd=str(ROOT), timeout=60)
     assert proc.returncode == 0, proc.stderr

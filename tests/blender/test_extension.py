@@ -118,13 +118,10 @@ def test_light_pointer_accepts_lights_only(empty_scene, bpy_module):
     assert poll(s, light) and not poll(s, empty)
 
 
-def test_build_with_cached_wheels(tmp_path):
-    """A full build with wheels, when build/wheels already holds the linux wheels (no download)."""
+def test_build_with_wheels(tmp_path):
+    """A full build with the linux wheels (downloaded into build/wheels on first use, then reused)."""
     import importlib.util
 
-    cache = ROOT / "build" / "wheels" / "linux-x64"
-    if not cache.is_dir() or len(list(cache.glob("*.whl"))) < 8:
-        pytest.skip("no cached wheels (run `make extension` once)")
     spec = importlib.util.spec_from_file_location("chebdiff_build_extension", ROOT / "scripts" / "build_extension.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
