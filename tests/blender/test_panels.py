@@ -8,9 +8,7 @@ from __future__ import annotations
 
 import sys
 
-import pytest
-
-from test_scene_fit import FIELD_PX, _scene
+from test_scene_fit import _scene
 
 
 class _Recorder:

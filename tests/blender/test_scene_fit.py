@@ -352,8 +352,7 @@ def test_add_lab_setup(empty_scene, bpy_module, tmp_path):
     camera = bpy.data.objects.new("Lab Camera", bpy.data.cameras.new("Lab Camera"))
     camera.data.lens = 12.0
     camera.location = (5.0, 0.0, 0.01)
-    camera.rotation_euler = (0.0, 0.0, 0.0)  # looks along −Z … so turn it to look up
-    camera.rotation_euler = (math.pi, 0.0, 0.0)
+    camera.rotation_euler = (math.pi, 0.0, 0.0)  # a camera looks along its −Z: turned over, it looks up
     scene.collection.objects.link(camera)
     scene.camera = camera
     path = tmp_path / "lab.png"
