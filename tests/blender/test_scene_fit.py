@@ -234,12 +234,17 @@ def test_scene_tables_match_reference_and_save(empty_scene, bpy_module, fitted):
     tables = ext.chebdiff_addon.table_images.read_tables(material)
     L = material.chebdiff.L
     error = relative_error(tables.evaluate(wi[pick], wv[pick], L), ref, reference_scale(ref))
+    print(f"scene bake {tables.grid.size}², extent {tables.grid.extent:.2f}, L = {L}: p95 error vs BR "
+          f"{np.percentile(error, 95):.2%} at {len(pick)} of the scene's pairs")
     assert np.percentile(error, 95) < BR_TOLERANCE, np.percentile(error, 95)
 
     gain = measure_scene_gain(field, samples.wi, samples.wv, full_resolution=101, sizes=(51, 101), max_L=MAX_L,
                               eval_wi=wi[pick], eval_wv=wv[pick])
     assert gain.best_scene is not None
     full = gain.best_full or gain.baseline
+    print(f"equal error (p95 {gain.target_p95:.2%}): full {full.resolution}² L = {full.L} "
+          f"{full.bytes_float32} B; scene {gain.best_scene.resolution}² L = {gain.best_scene.L} "
+          f"{gain.best_scene.bytes_float32} B")
     assert (gain.best_scene.bytes_float32 < full.bytes_float32) or (gain.best_scene.L < full.L), gain
 
 
