@@ -71,6 +71,10 @@ def _is_light(self, obj):
 
 
 def _viewport_preview_update(self, context):
+    if not self.viewport_preview:
+        from . import viewport
+
+        viewport.free_resources()  # release GPU textures and batches at once
     screen = getattr(context, "screen", None)
     if screen is None:
         return

@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.fft
 
 from .coherence import BandWeights, band_weights, centring_phase_rad, default_sigma_s_um
 from .geometry import DEFAULT_F0, lookup_coordinates, shading_factor
@@ -82,7 +81,7 @@ def spectrum_sq(
         if items.size == 0:
             continue
         base = np.exp(1j * (2.0 * math.pi * kappa0 * h - ramp))
-        spectra = scipy.fft.ifft2(base[None] * powers, axes=(-2, -1), workers=-1)
+        spectra = np.fft.ifft2(base[None] * powers, axes=(-2, -1))  # NumPy serves: small, float64
         # Bins as rows, Taylor terms (real, imaginary interleaved) as columns: one gather per item.
         by_bin = np.ascontiguousarray(spectra.reshape(n_terms, -1).T).view(np.float64)
         for lo in range(0, items.size, _ITEM_BATCH):

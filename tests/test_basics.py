@@ -116,3 +116,19 @@ def test_bilinear_lookup_takes_any_coordinate_shape():
     grid_result = bilinear_lookup(image, s, t)
     flat_result = bilinear_lookup(image, s.ravel(), t.ravel())
     assert grid_result.shape == (4, 7, 3) and np.array_equal(grid_result.reshape(-1, 3), flat_result)
+
+
+def test_runtime_modules_leave_scipy_and_colour_unloaded():
+    """Loading tables, evaluating them and choosing L need NumPy only; SciPy waits for a bake."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (
+        "import sys\n"
+        "import precompute.tables, precompute.tablefile, precompute.report, precompute.heightfield\n"
+        "print(sorted(m for m in ('scipy', 'colour', 'OpenEXR') if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1],
+                         capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]"
