@@ -377,6 +377,23 @@ def diffraction_group(images, meta: dict, L: int, mode: str):
     return group
 
 
+def light_incidence(b: Builder, position, location, direction, is_sun, energy):
+    """World-space ωi at ``position`` and the irradiance E there, as node sockets.
+
+    ωi is a sun's +Z axis (``direction``), or the normalised vector to a point light;
+    E is a sun's strength, or P / (4π d²) for a point light. ``is_sun`` is 1 or 0.
+    """
+    to_light = b.vmath("SUBTRACT", location, position)
+    d2 = b.math("MAXIMUM", b.vmath("DOT_PRODUCT", to_light, to_light), 1e-12)
+    point_dir = b.vmath("SCALE", to_light, scale=b.math("INVERSE_SQRT", d2))
+    not_sun = b.math("SUBTRACT", 1.0, is_sun)
+    wi_world = b.vmath("ADD", b.vmath("SCALE", b.vmath("NORMALIZE", direction), scale=is_sun),
+                       b.vmath("SCALE", point_dir, scale=not_sun))
+    falloff = b.math("DIVIDE", 1.0, b.math("MULTIPLY", d2, 4.0 * math.pi))
+    irradiance = b.math("MULTIPLY", energy, b.math("ADD", is_sun, b.math("MULTIPLY", not_sun, falloff)))
+    return wi_world, irradiance
+
+
 def frame_group():
     """``chebdiff Light Frame``: world-space light data → local ωi, ωv and irradiance E."""
     group = bpy.data.node_groups.get(FRAME_GROUP)
@@ -401,15 +418,7 @@ def frame_group():
     b0 = b.vmath("CROSS_PRODUCT", n, t0)
     t_r = b.vmath("ADD", b.vmath("SCALE", t0, scale=cos_o), b.vmath("SCALE", b0, scale=sin_o))
     b_r = b.vmath("SUBTRACT", b.vmath("SCALE", b0, scale=cos_o), b.vmath("SCALE", t0, scale=sin_o))
-    # ωi: a sun's +Z axis, or the normalised vector to a point light; E = P / (4π d²) for the latter.
-    to_light = b.vmath("SUBTRACT", location, position)
-    d2 = b.math("MAXIMUM", b.vmath("DOT_PRODUCT", to_light, to_light), 1e-12)
-    point_dir = b.vmath("SCALE", to_light, scale=b.math("INVERSE_SQRT", d2))
-    not_sun = b.math("SUBTRACT", 1.0, is_sun)
-    wi_world = b.vmath("ADD", b.vmath("SCALE", b.vmath("NORMALIZE", direction), scale=is_sun),
-                       b.vmath("SCALE", point_dir, scale=not_sun))
-    falloff = b.math("DIVIDE", 1.0, b.math("MULTIPLY", d2, 4.0 * math.pi))
-    irradiance = b.math("MULTIPLY", energy, b.math("ADD", is_sun, b.math("MULTIPLY", not_sun, falloff)))
+    wi_world, irradiance = light_incidence(b, position, location, direction, is_sun, energy)
     wv_world = b.vmath("NORMALIZE", incoming)
     group.links.new(b.dot_local(wi_world, t_r, b_r, n), gout.inputs[0])
     group.links.new(b.dot_local(wv_world, t_r, b_r, n), gout.inputs[1])

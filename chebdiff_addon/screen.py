@@ -51,14 +51,7 @@ def screen_frame_group():
     position = b.node("ShaderNodeNewGeometry").outputs["Position"]
     to_local = dict(rotation_type="EULER_XYZ", invert=True)
     view_world = b.vmath("NORMALIZE", b.vmath("SUBTRACT", position, patch_loc))
-    to_light = b.vmath("SUBTRACT", light_loc, patch_loc)
-    d2 = b.math("MAXIMUM", b.vmath("DOT_PRODUCT", to_light, to_light), 1e-12)
-    point_dir = b.vmath("SCALE", to_light, scale=b.math("INVERSE_SQRT", d2))
-    not_sun = b.math("SUBTRACT", 1.0, is_sun)
-    light_world = b.vmath("ADD", b.vmath("SCALE", b.vmath("NORMALIZE", light_dir), scale=is_sun),
-                          b.vmath("SCALE", point_dir, scale=not_sun))
-    falloff = b.math("DIVIDE", 1.0, b.math("MULTIPLY", d2, 4.0 * math.pi))
-    irradiance = b.math("MULTIPLY", energy, b.math("ADD", is_sun, b.math("MULTIPLY", not_sun, falloff)))
+    light_world, irradiance = mat.light_incidence(b, patch_loc, light_loc, light_dir, is_sun, energy)
     wi = b.node("ShaderNodeVectorRotate", [(0, light_world), ("Rotation", patch_rot)], **to_local).outputs[0]
     wv = b.node("ShaderNodeVectorRotate", [(0, view_world), ("Rotation", patch_rot)], **to_local).outputs[0]
     group.links.new(wi, gout.inputs[0])
