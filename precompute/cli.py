@@ -83,6 +83,14 @@ def _add_field_arguments(parser, required: bool = True) -> None:
     parser.add_argument("--sigma-s-um", type=float, help="coherence length σs in µm (default min(Lx, Ly)/4)")
 
 
+def _add_source_arguments(parser) -> None:
+    """A height field for Method BR, or --tables to go through a table file instead."""
+    _add_field_arguments(parser, required=False)
+    parser.add_argument("--tables", help="use this table file instead of Method BR")
+    parser.add_argument("-L", type=int, help="tables to use (default all)")
+    parser.add_argument("--f0", type=float, default=DEFAULT_F0, help="Fresnel F0 (default 0.04)")
+
+
 def cmd_bake(args) -> int:
     field = load_field(args)
     grid = TexelGrid.from_size(args.resolution)
@@ -196,21 +204,15 @@ def build_parser() -> argparse.ArgumentParser:
     bake.set_defaults(run=cmd_bake)
 
     ev = commands.add_parser("eval", help="XYZ for direction pairs by Method BR or through tables")
-    _add_field_arguments(ev, required=False)
-    ev.add_argument("--tables", help="evaluate through this table file instead of Method BR")
-    ev.add_argument("-L", type=int, help="tables to use (default all)")
+    _add_source_arguments(ev)
     ev.add_argument("--directions", required=True, help=".npy of shape (P, 6): ωi then ωv, local frame")
-    ev.add_argument("--f0", type=float, default=DEFAULT_F0)
     ev.add_argument("--out", required=True, help="output .npy of shape (P, 3), XYZ in RU")
     ev.set_defaults(run=cmd_eval)
 
     sl = commands.add_parser("slice", help="normal-incidence BRDF slice as a PNG (paper Figs. 3–4)")
-    _add_field_arguments(sl, required=False)
-    sl.add_argument("--tables", help="slice through this table file instead of Method BR")
-    sl.add_argument("-L", type=int, help="tables to use (default all)")
+    _add_source_arguments(sl)
     sl.add_argument("--gain", type=float, default=4000.0, help="gain in RU (default 4000)")
     sl.add_argument("--size", type=int, default=256)
-    sl.add_argument("--f0", type=float, default=DEFAULT_F0)
     sl.add_argument("--out", required=True)
     sl.set_defaults(run=cmd_slice)
 
