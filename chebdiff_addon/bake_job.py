@@ -74,6 +74,19 @@ class BakeSettings:
             raise BakeError("no illuminant file chosen")
 
 
+
+def stdout_progress(label: str, steps: int = 10):
+    """A progress callback for headless bakes: one stdout line per 1/``steps`` of the way."""
+    last = [-1]
+
+    def progress(fraction, message):
+        step = int(fraction * steps)
+        if step != last[0]:
+            last[0] = step
+            print(f"chebdiff: {label}{fraction * 100:5.1f}% {message}", flush=True)
+
+    return progress
+
 def settings_from_material(material: bpy.types.Material) -> BakeSettings:
     s = material.chebdiff
     illuminant = s.illuminant

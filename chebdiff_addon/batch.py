@@ -169,15 +169,7 @@ def bake_command(args) -> int:
     print(f"chebdiff: baking {s.method.lower()} tables for {obj.name!r} / {material.name!r}: "
           f"max_L {s.max_L}, resolution {s.resolution}, "
           f"{'file ' + s.filepath if s.source == 'FILE' else 'built-in field'}", flush=True)
-    last = [-1]
-
-    def progress(fraction, message):
-        step = int(fraction * 20)
-        if step != last[0]:
-            last[0] = step
-            print(f"chebdiff: {fraction * 100:5.1f}% {message}", flush=True)
-
-    level, message = bake_job.bake_material(material, progress=progress,
+    level, message = bake_job.bake_material(material, progress=bake_job.stdout_progress("", steps=20),
                                             pick_L=bool(args.fit_scene and args.L is None))
     if level == 'ERROR':
         return _fail(message)

@@ -176,15 +176,7 @@ class _ModalBake:
 
 
 def _sync_progress(material):
-    last = [-1]
-
-    def progress(fraction, message):
-        step = int(fraction * 10)
-        if step != last[0]:
-            last[0] = step
-            print(f"chebdiff: bake {material.name}: {fraction * 100:3.0f}% {message}", flush=True)
-
-    return progress
+    return bake_job.stdout_progress(f"bake {material.name}: ", steps=10)
 
 
 class CHEBDIFF_OT_bake(_ModalBake, bpy.types.Operator):
