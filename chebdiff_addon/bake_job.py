@@ -74,7 +74,6 @@ class BakeSettings:
             raise BakeError("no illuminant file chosen")
 
 
-
 def stdout_progress(label: str, steps: int = 10):
     """A progress callback for headless bakes: one stdout line per 1/``steps`` of the way."""
     last = [-1]
