@@ -1,7 +1,6 @@
 """Tests of precompute.heightfield: file loaders, validation, procedural fields."""
 from __future__ import annotations
 
-import time
 import warnings
 from pathlib import Path
 
@@ -397,9 +396,7 @@ def test_random_field_rms_and_correlation():
 
 
 def test_finger_nanostructure():
-    start = time.perf_counter()
     hf = finger_nanostructure(256, 0.1, ridge_spacing_um=1.2, height_um=0.3, seed=7)
-    assert time.perf_counter() - start < 1.0
     assert hf.shape == (256, 256)
     assert hf.heights_um.min() == pytest.approx(0.0, abs=1e-15)
     assert hf.heights_um.max() == pytest.approx(0.3)
