@@ -108,11 +108,13 @@ def _in_subprocess(name: str) -> dict:
 
 
 def main() -> None:
+    from precompute.gridspectrum import FlopCount
+
     print(f"machine: {os.cpu_count()} cores")
     bake = _in_subprocess("bake")
     rates = _in_subprocess("throughputs")
-    floor = (bake["fft_points"] / rates["fft_points_per_s"] + bake["window_macs"] / rates["window_macs_per_s"]
-             + bake["phasors"] / rates["phasor_per_s"])
+    counts = FlopCount(bake["ffts"], bake["fft_points"], bake["window_macs"], bake["phasors"])
+    floor = counts.floor_seconds(rates["fft_points_per_s"], rates["window_macs_per_s"], rates["phasor_per_s"])
     print("Method M bake, 512² field → 501² tables, max-L 8, 81 wavelengths")
     print(f"  wall {bake['seconds']:.1f} s (target ≤ 15 s), peak {bake['peak_mb']:.0f} MB (target ≤ 2048 MB)")
     print(f"  {bake['nodes']} Chebyshev nodes + 2 checks → {bake['ffts']} FFTs of 512², "

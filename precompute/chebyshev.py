@@ -27,10 +27,10 @@ from scipy.special import gammaln
 from .coherence import default_sigma_s_um
 from .gridspectrum import DEFAULT_MEMORY_BUDGET_BYTES, FlopCount, grid_spectrum_sq
 from .spectra import spectral_weights
-from .tables import Tables, provenance
+from .tables import PAPER_W_RANGE, Tables, provenance
 from .texgrid import TexelGrid
 
-SAMPLE_W_RANGE = (-2.0, 0.0)
+SAMPLE_W_RANGE = PAPER_W_RANGE  # samples always cover the paper's w; other domains re-expand
 DOMAINS = ("paper", "reachable", "scene")
 DEFAULT_MAX_L = 8
 DEFAULT_TOL = 1e-6
@@ -67,11 +67,6 @@ def evaluate_series(coeffs: np.ndarray, x: np.ndarray) -> np.ndarray:
     for c in coeffs[:0:-1]:
         b1, b2 = 2.0 * x * b1 - b2 + c, b1
     return x * b1 - b2 + coeffs[0]
-
-
-def to_chebyshev_variable(w: np.ndarray, w_lo, w_hi) -> np.ndarray:
-    """x = 2 (w − w_lo)/(w_hi − w_lo) − 1, clamped to [−1, 1]."""
-    return np.clip(2.0 * (w - w_lo) / (w_hi - w_lo) - 1.0, -1.0, 1.0)
 
 
 def phase_bandwidth(height_range_um: float, wavelength_min_um: float, w_range=SAMPLE_W_RANGE) -> float:

@@ -116,7 +116,7 @@ class Tables:
         t = self.grid.texture_coordinate(v)
         if self.method == "chebyshev":
             w_lo, w_hi = self.w_bounds(s, t)
-            x = np.clip(2.0 * (w - w_lo) / np.maximum(w_hi - w_lo, 1e-12) - 1.0, -1.0, 1.0)
+            x = chebyshev_variable(w, w_lo, w_hi)
             basis = _chebyshev_basis(x, L)
         else:
             basis = _power_basis(0.5 * np.asarray(w, dtype=np.float64), L)
@@ -142,11 +142,15 @@ class Tables:
                 w_lo, w_hi = PAPER_W_RANGE
             else:
                 w_lo, w_hi = self.w_range[..., 0].astype(np.float64), self.w_range[..., 1].astype(np.float64)
-            x = np.clip(2.0 * (w - w_lo) / np.maximum(np.subtract(w_hi, w_lo), 1e-12) - 1.0, -1.0, 1.0)
-            basis = _chebyshev_basis(np.asarray(x, dtype=np.float64), L)
+            basis = _chebyshev_basis(np.asarray(chebyshev_variable(w, w_lo, w_hi), dtype=np.float64), L)
         else:
             basis = _power_basis(0.5 * np.asarray(w, dtype=np.float64), L)
         return sum(np.asarray(basis[m])[..., None] * coeffs[m] for m in range(L))
+
+
+def chebyshev_variable(w, w_lo, w_hi) -> np.ndarray:
+    """x = 2 (w − w_lo)/(w_hi − w_lo) − 1, clamped to [−1, 1] (the shaders' formula)."""
+    return np.clip(2.0 * (w - w_lo) / np.maximum(np.subtract(w_hi, w_lo), 1e-12) - 1.0, -1.0, 1.0)
 
 
 def _chebyshev_basis(x: np.ndarray, L: int) -> list[np.ndarray]:
