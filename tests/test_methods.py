@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import pytest
 
-from precompute import heightfield as hf
+from precompute import errors, heightfield as hf
 from precompute.chebyshev import (
     bake_chebyshev,
     chebyshev_nodes,
@@ -15,7 +15,7 @@ from precompute.chebyshev import (
     node_count,
     phase_bandwidth,
 )
-from precompute.geometry import lookup_coordinates, normal_incidence_view_grid, shading_factor
+from precompute.geometry import normal_incidence_view_grid
 from precompute.gridspectrum import BakeCancelled, grid_spectrum_sq
 from precompute.reference import spectrum_sq
 from precompute.spectra import spectral_weights
@@ -35,21 +35,10 @@ def snapped_slice_errors(tables, field, size, Ls):
     """:func:`snapped_slice_error` for several L, sharing one reference evaluation."""
     wi, wv, inside = normal_incidence_view_grid(size)
     wi, wv = wi[inside], wv[inside]
-    u, v, w = lookup_coordinates(wi, wv)
-    g = tables.grid.samples()
-
-    def snap(a):
-        k = np.round(tables.grid.texture_coordinate(a) * tables.grid.size - 0.5).astype(int)
-        return g[np.clip(k, 0, tables.grid.size - 1)]
-
-    us, vs = snap(u), snap(v)
-    factor = shading_factor(wi, wv)[:, None]
-    sw = spectral_weights(tables.meta["illuminant"])
-    ref = factor * (spectrum_sq(field.heights_um, field.pixel_size_um, us, vs, w, sw.wavelengths_um) @ sw.weights)
-    scale = np.percentile(ref[:, 1], 99.5)
-    return {
-        L: np.linalg.norm(factor * np.maximum(tables.series(us, vs, w, L), 0.0) - ref, axis=-1) / scale for L in Ls
-    }
+    weights = spectral_weights(tables.meta["illuminant"])
+    ref = errors.snapped_reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, tables.grid, weights)
+    scale = errors.reference_scale(ref)
+    return {L: errors.relative_error(errors.snapped_table_xyz(tables, wi, wv, L), ref, scale) for L in Ls}
 
 
 @pytest.fixture(scope="module")
