@@ -147,6 +147,19 @@ def _new_group(name: str, inputs, outputs):
     return group
 
 
+def versioned_group(name: str, version: int, inputs, outputs):
+    """(group, current): the existing group when it was built by this ``version``, else a
+    new empty one (an outdated group is renamed aside, so materials using it keep working)."""
+    group = bpy.data.node_groups.get(name)
+    if group is not None and group.get("chebdiff_version") == version:
+        return group, True
+    if group is not None:
+        group.name = name + " (old)"
+    group = _new_group(name, inputs, outputs)
+    group["chebdiff_version"] = version
+    return group, False
+
+
 def _group_io(group, builder):
     gin = group.nodes.new("NodeGroupInput")
     gout = group.nodes.new("NodeGroupOutput")
@@ -396,18 +409,15 @@ def light_incidence(b: Builder, position, location, direction, is_sun, energy):
 
 def frame_group():
     """``chebdiff Light Frame``: world-space light data → local ωi, ωv and irradiance E."""
-    group = bpy.data.node_groups.get(FRAME_GROUP)
-    if group is not None and group.get("chebdiff_version") == FRAME_VERSION:
+    group, current = versioned_group(
+        FRAME_GROUP, FRAME_VERSION,
+        [("Tangent", "NodeSocketVector"), ("Orientation Cos", "NodeSocketFloat"),
+         ("Orientation Sin", "NodeSocketFloat"), ("Light Location", "NodeSocketVector"),
+         ("Light Direction", "NodeSocketVector"), ("Is Sun", "NodeSocketFloat"), ("Energy", "NodeSocketFloat")],
+        [("Light Direction", "NodeSocketVector"), ("View Direction", "NodeSocketVector"),
+         ("Irradiance", "NodeSocketFloat")])
+    if current:
         return group
-    if group is not None:
-        group.name = FRAME_GROUP + " (old)"
-    group = _new_group(FRAME_GROUP, [("Tangent", "NodeSocketVector"), ("Orientation Cos", "NodeSocketFloat"),
-                                     ("Orientation Sin", "NodeSocketFloat"), ("Light Location", "NodeSocketVector"),
-                                     ("Light Direction", "NodeSocketVector"), ("Is Sun", "NodeSocketFloat"),
-                                     ("Energy", "NodeSocketFloat")],
-                       [("Light Direction", "NodeSocketVector"), ("View Direction", "NodeSocketVector"),
-                        ("Irradiance", "NodeSocketFloat")])
-    group["chebdiff_version"] = FRAME_VERSION
     b = Builder(group)
     gin, gout = _group_io(group, b)
     tangent, cos_o, sin_o, location, direction, is_sun, energy = (gin.outputs[i] for i in range(7))

@@ -32,19 +32,15 @@ PATCH_ROTATION = "Patch Rotation"
 
 def screen_frame_group():
     """World-space patch and beam data → ωi, ωv in the patch frame, and the irradiance."""
-    group = bpy.data.node_groups.get(SCREEN_FRAME_GROUP)
-    if group is not None and group.get("chebdiff_version") == SCREEN_FRAME_VERSION:
-        return group
-    if group is not None:
-        group.name = SCREEN_FRAME_GROUP + " (old)"
-    group = mat._new_group(
-        SCREEN_FRAME_GROUP,
+    group, current = mat.versioned_group(
+        SCREEN_FRAME_GROUP, SCREEN_FRAME_VERSION,
         [("Patch Location", "NodeSocketVector"), ("Patch Rotation", "NodeSocketVector"),
          ("Light Location", "NodeSocketVector"), ("Light Direction", "NodeSocketVector"),
          ("Is Sun", "NodeSocketFloat"), ("Energy", "NodeSocketFloat")],
         [("Light Direction", "NodeSocketVector"), ("View Direction", "NodeSocketVector"),
          ("Irradiance", "NodeSocketFloat")])
-    group["chebdiff_version"] = SCREEN_FRAME_VERSION
+    if current:
+        return group
     b = mat.Builder(group)
     gin, gout = mat._group_io(group, b)
     patch_loc, patch_rot, light_loc, light_dir, is_sun, energy = (gin.outputs[i] for i in range(6))
