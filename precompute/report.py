@@ -389,16 +389,19 @@ def make_plots(rows: list[dict], resolution: int, out: Path) -> list[str]:
         ax.set_yscale("log")
         ax.grid(True, which="both", alpha=0.3)
 
+    def save(fig, name):
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        made.append(name)
+
     fig, ax = plt.subplots(figsize=(5.5, 4))
     scatter(ax, "bytes_float32", "slice_err_p95")
     ax.set_xlabel("table memory, float32 (bytes)")
     ax.set_ylabel("slice error p95 (|ΔXYZ| / p99.5 Y)")
     ax.set_title("Error vs memory (labels: L)")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "error_vs_memory.png", dpi=110)
-    plt.close(fig)
-    made.append("error_vs_memory.png")
+    save(fig, "error_vs_memory.png")
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
     scatter(ax, "shader_cost", "slice_err_p95")
@@ -411,10 +414,7 @@ def make_plots(rows: list[dict], resolution: int, out: Path) -> list[str]:
     ax.set_ylabel("slice error p95 (|ΔXYZ| / p99.5 Y)")
     ax.set_title("Error vs run time")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "error_vs_runtime.png", dpi=110)
-    plt.close(fig)
-    made.append("error_vs_runtime.png")
+    save(fig, "error_vs_runtime.png")
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for method, label, marker, colour in series:
@@ -435,10 +435,7 @@ def make_plots(rows: list[dict], resolution: int, out: Path) -> list[str]:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     ax.set_title("Error split: w-approximation and (u, v) interpolation")
-    fig.tight_layout()
-    fig.savefig(out / "error_split.png", dpi=110)
-    plt.close(fig)
-    made.append("error_split.png")
+    save(fig, "error_split.png")
     return made
 
 
