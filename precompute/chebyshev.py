@@ -238,9 +238,14 @@ def bake_chebyshev(
 
 def _truncation_error(coeffs: np.ndarray, peak: float, max_L: int) -> list[float]:
     """Bound on max_texels |Σ_{m≥L} c_m T_m| / peak for L = 1…max_L (|T_m| ≤ 1)."""
-    tail = np.abs(coeffs[1])  # luminance Y, (K, G, G)
-    suffix = np.cumsum(tail[::-1], axis=0)[::-1]  # suffix[L] = Σ_{m≥L} |c_m|
-    return [float(suffix[L].max()) / peak if L < len(suffix) else 0.0 for L in range(1, max_L + 1)]
+    luminance = coeffs[1]  # (K, G, G)
+    bounds = [0.0] * max_L
+    suffix = np.zeros(luminance.shape[1:])  # Σ_{m≥L} |c_m|, from the top down
+    for L in range(len(luminance) - 1, 0, -1):
+        suffix += np.abs(luminance[L])
+        if L <= max_L:
+            bounds[L - 1] = float(suffix.max()) / peak
+    return bounds
 
 
 def reachable_w_range(grid: TexelGrid) -> np.ndarray:

@@ -143,6 +143,16 @@ def _unwritten(blocks, count: int) -> list[slice]:
     return [slice(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
+def _bins_read(blocks) -> slice:
+    """The range of bins that any block reads."""
+    return slice(min(bs.start for _, bs, _ in blocks), max(bs.stop for _, bs, _ in blocks)) if blocks else slice(0, 0)
+
+
+def _shifted(blocks, offset: int) -> list:
+    """Blocks with their bin slices ``offset`` bins earlier."""
+    return [(fs, slice(bs.start - offset, bs.stop - offset), block) for fs, bs, block in blocks]
+
+
 def _row_groups(blocks, rows: int) -> list:
     """Consecutive blocks whose outputs adjoin, merged into groups of at most ``rows`` rows:
     ``(group slice, [(slice within the group, bin slice, weights), …])``."""
@@ -167,13 +177,16 @@ class GridWindow:
     weights acting on float views, so a complex multiply-add costs two real ones. The first
     contracts x and writes its result transposed (rows: the real and imaginary parts of each y
     bin, columns: u), which is the layout the second needs to contract y as a plain matrix
-    product: the spectra are never transposed.
+    product: the spectra are never transposed. Only the y bins that some v texel reads
+    (``bins_y``, all of them for the shortest wavelengths, half for the longest on the paper's
+    grid) pass the first stage.
     """
 
     blocks_u: list  # (u slice, x-bin slice, weights (bins, u))
     blocks_u_t: list  # the same weights transposed, (u, bins)
-    blocks_v_t: list  # (v slice, y-bin slice, weights (v, bins))
+    blocks_v_t: list  # (v slice, y-bin slice counted from bins_y.start, weights (v, bins))
     groups_v: list  # blocks_v_t in groups of at most SQUARE_ROWS rows, see _row_groups
+    bins_y: slice  # the y bins that blocks_v_t read
     shape: tuple[int, int]  # (len(v_grid), len(u_grid))
     unwritten_u: list
     unwritten_v: list
@@ -185,13 +198,18 @@ class GridWindow:
         real = np.finfo(dtype).dtype
         bu = band_matrix_blocks(band_weights(np.asarray(u_grid) / wavelength_um, nx, size_um[0], sigma_s_um,
                                              BAKE_WINDOW_TOL))
-        bv = band_matrix_blocks(band_weights(np.asarray(v_grid) / wavelength_um, ny, size_um[1], sigma_s_um,
-                                             BAKE_WINDOW_TOL))
+        if (nx, size_um[0]) == (ny, size_um[1]) and np.array_equal(u_grid, v_grid):
+            bv = bu  # a square patch on a square grid: one set of weights serves both axes
+        else:
+            bv = band_matrix_blocks(band_weights(np.asarray(v_grid) / wavelength_um, ny, size_um[1], sigma_s_um,
+                                                 BAKE_WINDOW_TOL))
+        bins_y = _bins_read(bv)
         blocks_u = [(fs, bs, np.ascontiguousarray(block, dtype=real)) for fs, bs, block in bu]
         blocks_u_t = [(fs, bs, np.ascontiguousarray(block.T, dtype=real)) for fs, bs, block in bu]
-        blocks_v_t = [(fs, bs, np.ascontiguousarray(block.T, dtype=real)) for fs, bs, block in bv]
-        return cls(blocks_u, blocks_u_t, blocks_v_t, _row_groups(blocks_v_t, SQUARE_ROWS), (len(v_grid), len(u_grid)),
-                   _unwritten(bu, len(u_grid)), _unwritten(bv, len(v_grid)), dtype)
+        blocks_v_t = _shifted([(fs, bs, np.ascontiguousarray(block.T, dtype=real)) for fs, bs, block in bv],
+                              bins_y.start)
+        return cls(blocks_u, blocks_u_t, blocks_v_t, _row_groups(blocks_v_t, SQUARE_ROWS), bins_y,
+                   (len(v_grid), len(u_grid)), _unwritten(bu, len(u_grid)), _unwritten(bv, len(v_grid)), dtype)
 
     def pruned(self, nx: int) -> bool:
         """Whether :meth:`power` transforms y only for the u rows it keeps (half the x bins or fewer)."""
@@ -199,13 +217,17 @@ class GridWindow:
 
     def macs(self, nx: int, ny: int) -> int:
         """Real multiply-adds per spectrum."""
-        gu = self.shape[1]
-        return 2 * (sum(b.size for _, _, b in self.blocks_u) * ny + sum(b.size for _, _, b in self.blocks_v_t) * gu)
+        gu, rows_y = self.shape[1], self.bins_y.stop - self.bins_y.start
+        return 2 * (sum(b.size for _, _, b in self.blocks_u) * rows_y + sum(b.size for _, _, b in self.blocks_v_t) * gu)
 
     def _along_x(self, spectra: np.ndarray, workspace: Workspace) -> np.ndarray:
-        """First stage: (k, Ny, 2·len(u)), row t holding the real then the imaginary parts of y bin t."""
+        """First stage of spectra (k, Nx, len(bins_y)): (k, len(bins_y), 2·len(u)), row t holding the
+        real then the imaginary parts of the t-th y bin read. The spectra may be a view with
+        strided rows (the matrix products read them in place) but not strided columns."""
         real = np.finfo(self.dtype).dtype
-        spectra = np.ascontiguousarray(spectra, dtype=self.dtype)
+        spectra = np.asarray(spectra, dtype=self.dtype)
+        if spectra.strides[-1] != spectra.itemsize:
+            spectra = np.ascontiguousarray(spectra)
         k, nx, ny = spectra.shape
         gu = self.shape[1]
         src = spectra.view(real)  # (k, Nx, 2Ny): x bins as rows
@@ -219,7 +241,7 @@ class GridWindow:
     def apply(self, spectra: np.ndarray, workspace: Workspace | None = None) -> np.ndarray:
         """Planes (k, len(v), 2, len(u)) of S for spectra (k, Nx, Ny) of this window's dtype."""
         workspace = Workspace() if workspace is None else workspace
-        mid = self._along_x(spectra, workspace)
+        mid = self._along_x(spectra[:, :, self.bins_y], workspace)
         gv, gu = self.shape
         out = workspace.array("window_out", (len(mid), gv, 2 * gu), mid.dtype)
         for fs in self.unwritten_v:
@@ -235,9 +257,10 @@ class GridWindow:
         Both FFTs happen here, in place in ``phases`` (mean-normalised, as ``ifft2``). When the
         grid has at most half as many u as x bins (:meth:`pruned`), x is transformed and contracted
         first and y is transformed only for the rows kept, then transposed (a small array) for the
-        second stage. The second stage runs block by block and squares each group of rows while it
-        is in cache. Only ufuncs and matrix products, which release the GIL, touch the data: the
-        bake's threads run side by side.
+        second stage. Otherwise y is transformed first (along contiguous rows) and x only for the
+        y bins in ``bins_y``. The second stage runs block by block and squares each group of rows
+        while it is in cache. Only ufuncs and matrix products, which release the GIL, touch the
+        data: the bake's threads run side by side.
         """
         workspace = Workspace() if workspace is None else workspace
         k, nx, ny = phases.shape
@@ -251,12 +274,14 @@ class GridWindow:
             for fs, bs, block_t in self.blocks_u_t:
                 np.matmul(block_t, src[:, bs, :], out=rows_u[:, fs, :])
             along_y = scipy.fft.ifft(rows_u.view(self.dtype), axis=2, workers=fft_workers, overwrite_x=True)
-            mid = workspace.array("window_t", (k, ny, gu), self.dtype)
-            np.copyto(mid, along_y.transpose(0, 2, 1))
+            mid = workspace.array("window_t", (k, self.bins_y.stop - self.bins_y.start, gu), self.dtype)
+            np.copyto(mid, along_y[:, :, self.bins_y].transpose(0, 2, 1))
             self._along_y_power(mid.view(real), out, workspace, add, interleaved=True)
         else:
-            spectra = scipy.fft.ifft2(phases, axes=(-2, -1), workers=fft_workers, overwrite_x=True)
-            self._along_y_power(self._along_x(spectra, workspace), out, workspace, add, interleaved=False)
+            scipy.fft.ifft(phases, axis=2, workers=fft_workers, overwrite_x=True)
+            # In place on the view: pocketfft transforms strided data without a copy.
+            columns = scipy.fft.ifft(phases[:, :, self.bins_y], axis=1, workers=fft_workers, overwrite_x=True)
+            self._along_y_power(self._along_x(columns, workspace), out, workspace, add, interleaved=False)
         return out
 
     def _along_y_power(self, mid: np.ndarray, out: np.ndarray, workspace: Workspace, add: bool,
@@ -283,11 +308,12 @@ class GridWindow:
                 np.add(re, im, out=out[:, group, :])
 
     def fft_points(self, nx: int, ny: int) -> float:
-        """Points of a full 2-D FFT of (Nx, Ny) that cost what :meth:`power` transforms."""
-        if not self.pruned(nx):
-            return float(nx * ny)
+        """Points of a full 2-D FFT of (Nx, Ny) that cost what :meth:`power` transforms (a 1-D pass
+        over n points costing n log₂ n, whichever the axis)."""
         full = math.log2(nx) + math.log2(ny)
-        return nx * ny * (math.log2(nx) + self.shape[1] / nx * math.log2(ny)) / full
+        if self.pruned(nx):
+            return nx * ny * (math.log2(nx) + self.shape[1] / nx * math.log2(ny)) / full
+        return nx * ny * (math.log2(ny) + (self.bins_y.stop - self.bins_y.start) / ny * math.log2(nx)) / full
 
 
 @dataclass(frozen=True)
@@ -431,10 +457,14 @@ def spectral_sum(
             flat, into = samples.reshape(len(batch), -1), total[:, ks].reshape(len(batch_weights), -1)
             for c0 in range(0, flat.shape[1], SUM_CHUNK):
                 cols = slice(c0, min(c0 + SUM_CHUNK, flat.shape[1]))
-                part = workspace.array("part", (len(batch_weights), cols.stop - cols.start), np.float32)
+                shape = (len(batch_weights), cols.stop - cols.start)
+                part = workspace.array("part", shape, np.float32)
                 np.matmul(batch_weights, flat[:, cols], out=part)
+                # Widened first: a float64 += float32 add casts through small buffers at a third of the speed.
+                wide = workspace.array("part", shape, np.float64)
+                np.copyto(wide, part)
                 with lock:
-                    into[:, cols] += part
+                    into[:, cols] += wide
         return done
 
     with ThreadPoolExecutor(threads, thread_name_prefix="chebdiff-bake") as pool:

@@ -79,9 +79,11 @@ class Tables:
                           units: str = "relative") -> Tables:
         """Normalise float64 coefficients (L, G, G, 3) into stored images and scales."""
         coefficients = np.asarray(coefficients, dtype=np.float64)
-        scales = np.abs(coefficients).reshape(len(coefficients), -1).max(axis=1)
+        # max |c| as max(c.max(), −c.min()): no float64 temporary of the coefficients' size
+        scales = np.maximum(coefficients.max(axis=(1, 2, 3)), -coefficients.min(axis=(1, 2, 3)))
         scales[scales == 0] = 1.0
-        images = (coefficients / scales[:, None, None, None]).astype(np.float32)
+        images = np.empty(coefficients.shape, np.float32)
+        np.divide(coefficients, scales[:, None, None, None], out=images, casting="same_kind")
         w_range = None if w_range is None else np.asarray(w_range, dtype=np.float32)
         return cls(method, images, scales, grid, domain, w_range, dict(meta or {}), units)
 
