@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .coherence import band_halfwidth_bins, bin_offset, default_sigma_s_um, xi_f
-from .geometry import SKIN_F0, light_direction
+from .geometry import SKIN_F0, light_direction, shading_factor
 from .reference import REFERENCE_WINDOW_TOL, reference_xyz
 from .spectra import SpectralWeights, spectral_weights
 
@@ -56,6 +56,7 @@ class Albedo:
     specular: float  # the part inside the specular cone
     fresnel: float  # Schlick's R(θi), a flat mirror's albedo
     cone_radius_uv: float  # the specular cone: |(u, v)| below this around the mirror direction
+    energy: float  # ∫ (4πσs²/λ²)|S|² du dv over the visible hemisphere: 1 − the share lost below the horizon
 
     @property
     def lobe_fraction(self) -> float:
@@ -66,6 +67,16 @@ class Albedo:
     def ratio(self) -> float:
         """ρ / R(θi): 1 for a flat field with a narrow lobe."""
         return self.albedo / self.fresnel
+
+    @property
+    def departure(self) -> float:
+        """(ρ − R(θi)·energy) / R(θi): the formula's own excess over a mirror's reflectance of the energy kept.
+
+        It is 0 where the lobes are narrow; where they are wide or reach far from the mirror direction,
+        R(θd)·G/w² differs from R(θi) across them (MODEL.md §7): above it toward the normal at oblique
+        incidence, below it toward the horizon.
+        """
+        return (self.albedo - self.fresnel * self.energy) / self.fresnel
 
 
 def schlick_reflectance(cos_theta: np.ndarray | float, f0: float = SKIN_F0) -> np.ndarray | float:
@@ -213,5 +224,8 @@ def directional_albedo(
     contribution = f_cos_v * solid_angle
     cone = specular_cone_radius(float(weights.wavelengths_um.max()), sigma)
     in_cone = np.hypot(uv[:, 0], uv[:, 1]) < cone
+    # f = R(θd)·(G/w²)·(4πσs²/λ²)|S|²: without its leading factor the integrand is the lobes' energy.
+    leading = shading_factor(wi, wv, f0, "physical") / wi[2]
+    energy = float((contribution / leading).sum())
     return Albedo(float(incidence_deg), float(contribution.sum()), float(contribution[in_cone].sum()),
-                  float(schlick_reflectance(wi[2], f0)), cone)
+                  float(schlick_reflectance(wi[2], f0)), cone, energy)

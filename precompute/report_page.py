@@ -278,7 +278,8 @@ def _estimator_lines(result: dict, args) -> list[str]:
 def albedo_rows(albedos: list) -> list[dict]:
     """``albedo.csv``: one row per incidence angle (:class:`.albedo.Albedo`), fractions of the incident light."""
     return [{"incidence_deg": a.incidence_deg, "albedo": a.albedo, "fresnel": a.fresnel, "ratio": a.ratio,
-             "specular": a.specular, "lobe_fraction": a.lobe_fraction, "cone_radius_uv": a.cone_radius_uv}
+             "energy": a.energy, "departure": a.departure, "specular": a.specular, "lobe_fraction": a.lobe_fraction,
+             "cone_radius_uv": a.cone_radius_uv}
             for a in albedos]
 
 
@@ -289,18 +290,20 @@ def albedo_lines(result: dict, args) -> list[str]:
         return []
     field = result["field"]
     sigma = default_sigma_s_um(field.size_um)
-    table = [[f"{a.incidence_deg:g}°", f"{a.albedo:.4f}", f"{a.fresnel:.4f}", f"{a.ratio:.3f}",
-              _pct(a.lobe_fraction)] for a in albedos]
+    table = [[f"{a.incidence_deg:g}°", f"{a.albedo:.4f}", f"{a.fresnel:.4f}", f"{a.ratio:.3f}", _pct(a.energy),
+              f"{a.departure:+.3f}", _pct(a.lobe_fraction)] for a in albedos]
     return (["## Physical brightness: directional albedo", "",
              f"ρ(θi) = ∫ f cos θv dωv of the physical BRDF (MODEL.md §7: R(θd)·(4πσs²/λ²)·(G/w²)·|S|², Schlick R "
              f"with F0 = {SKIN_F0:g}, σs = {sigma:g} µm), luminance Y of illuminant {args.illuminant}, by Method BR "
              "over the visible hemisphere (`precompute.albedo`, light at azimuth 90° as in the slices): the fraction "
              "of the incident light the patch reflects. R(θi) is a flat mirror's. *In the lobes*: the part of ρ "
              f"outside the specular cone |(u, v)| < {albedos[0].cone_radius_uv:.3f} around the mirror direction, "
-             f"which holds all but {SPECULAR_CONE_TOL:g} of a flat field's lobe. ρ/R < 1: light diffracted below the "
-             "horizon is lost; ρ/R > 1 at oblique incidence: the model weighs light diffracted toward the normal, and "
-             "wide lobes, by R(θd)·G/w² > R(θi).", ""]
-            + _md_table(["θi", "ρ(θi)", "R(θi)", "ρ / R", "in the lobes"], table) + [""])
+             f"which holds all but {SPECULAR_CONE_TOL:g} of a flat field's lobe. ρ/R = energy + departure. *Energy*: "
+             "the share of the incident light the lobes (4πσs²/λ²)|S|² keep above the horizon; the rest is "
+             "diffracted below it and lost. *Departure*: the formula's own excess, since it weighs each direction by "
+             "R(θd)·G/w² rather than R(θi): above it toward the normal at oblique incidence and far from the mirror "
+             "direction, 0 for a flat field with a narrow lobe.", ""]
+            + _md_table(["θi", "ρ(θi)", "R(θi)", "ρ / R", "energy", "departure", "in the lobes"], table) + [""])
 
 
 def equal_error_L(B: dict, target: float, key: str) -> int | None:

@@ -15,10 +15,12 @@ from precompute.albedo import (
     schlick_reflectance,
     spectrum_support_bins,
 )
+from precompute.chebyshev import bake_chebyshev
 from precompute.geometry import SKIN_F0, light_direction
 from precompute.procedural import random_field, sinusoidal_grating
 from precompute.readers import load_heightfield
 from precompute.spectra import line_weights, spectral_weights
+from precompute.texgrid import TexelGrid
 
 FLAT_SIZE_PX = 32
 #: σs (µm) and incidence (°) where the flat field's lobe is too wide for ρ = R(θi): R(θd) and G/w² vary
@@ -101,8 +103,10 @@ def test_flat_field_reflects_fresnel(wavelength_nm, sigma_s_um, incidence_deg):
     if (sigma_s_um, incidence_deg) in WIDE_LOBES:
         expected = flat_model_albedo(incidence_deg, wavelength_nm * 1e-3, sigma_s_um)
         assert expected > 1.05 * got.fresnel  # the departure the docstring names
+        assert got.departure > 0.05 and got.energy <= 1.0 + 2e-3  # a red lobe reaches below the horizon
     else:
         expected = got.fresnel
+        assert got.energy == pytest.approx(1.0, abs=2e-3)  # Parseval: the mirror lobe holds the incident energy
     assert got.albedo == pytest.approx(expected, rel=0.01)
     assert got.lobe_fraction < 1e-3
 
@@ -123,30 +127,53 @@ def flat_white_60() -> Albedo:
 
 #: Height of full scale (µm) of the shared samples, as in every test and in shared/data/README.md.
 SNAKE_HEIGHT_UM = {"sunbeam": 0.44, "corn": 0.375}
-SUNBEAM_60_REASON = (
-    "the model is not bounded by a flat field at oblique incidence: the Sunbeam's diffraction orders toward the "
-    "normal, where R(θd)·G/w² ≈ 1.2 R(60°), carry more than it loses below the horizon; measured ρ = 1.037 R(60°), "
-    "1.8 % above the flat field (light at azimuth 90°; at azimuth 0° it is 0.940 R)")
+#: Where the formula's departure outweighs the energy lost below the horizon, so that ρ > R(θi) (light at
+#: azimuth 90°): the Sunbeam's orders toward the normal, where R(θd)·G/w² ≈ 1.2 R(60°).
+ABOVE_FRESNEL = {("sunbeam", 60.0)}
 
 
-@pytest.mark.parametrize("snake, incidence_deg", [
-    ("sunbeam", 0.0), ("sunbeam", 30.0),
-    pytest.param("sunbeam", 60.0, marks=pytest.mark.xfail(strict=True, reason=SUNBEAM_60_REASON)),
-    ("corn", 0.0), ("corn", 30.0), ("corn", 60.0)])
-def test_snake_albedo_is_at_most_fresnel(snake, incidence_deg, flat_white_60, request):
-    """A measured field reflects no more than R(θi) + 1 % (white light E, luminance Y); it loses what it
-    diffracts below the horizon.
-
-    At 60° a flat field at the same σs already reflects 1.9 % more than R(θi) (MODEL.md §7: R(θd) and G/w²
-    vary across its lobe), so there the bound is that flat field's albedo + 1 %. The Sunbeam exceeds even
-    that at 60°: an expected failure, with the reason in the mark.
-    """
+def snake_field(snake: str, request):
     path = request.getfixturevalue(f"{snake}_path")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # 0.1 µm pixels: frequencies past Nyquist go dark, as in every test
-        field = load_heightfield(path, pixel_size_um=0.1, height_um=SNAKE_HEIGHT_UM[snake])
-    got = directional_albedo(field.heights_um, field.pixel_size_um, incidence_deg)
-    bound = flat_white_60.albedo if incidence_deg == 60.0 else got.fresnel
-    assert flat_white_60.albedo == pytest.approx(1.019 * flat_white_60.fresnel, abs=2e-3 * flat_white_60.fresnel)
-    assert got.albedo <= 1.01 * bound, (got.albedo / got.fresnel, got.lobe_fraction)
+        return load_heightfield(path, pixel_size_um=0.1, height_um=SNAKE_HEIGHT_UM[snake])
+
+
+@pytest.mark.parametrize("snake", ["sunbeam", "corn"])
+@pytest.mark.parametrize("incidence_deg", [0.0, 30.0, 60.0])
+def test_snake_keeps_at_most_the_incident_energy(snake, incidence_deg, flat_white_60, request):
+    """A measured field's lobes keep at most the incident energy above the horizon (MODEL.md §7, white light E,
+    luminance Y): ρ/R(θi) = energy + departure with energy ≤ 1, the rest diffracted below the horizon.
+
+    The departure is the formula's own weighting R(θd)·G/w² against R(θi), +1.9 % already for a flat field
+    at 60° (MODEL.md: "+2 % at 60° for σs = 2.5 µm"). So ρ ≤ R(θi) + 1 % holds where the energy lost outweighs
+    it, everywhere but the Sunbeam at 60° (:data:`ABOVE_FRESNEL`; the product's own tables confirm that
+    integral in :func:`test_tables_reproduce_the_formulas_albedo`).
+    """
+    got = directional_albedo(snake_field(snake, request).heights_um, 0.1, incidence_deg)
+    print(f"{snake} at {incidence_deg:g}°: ρ/R = {got.ratio:.3f} = energy {got.energy:.3f} + departure "
+          f"{got.departure:+.3f}; {got.lobe_fraction:.0%} of ρ in the lobes")
+    assert flat_white_60.departure == pytest.approx(0.019, abs=2e-3) and flat_white_60.energy == pytest.approx(1.0,
+                                                                                                               abs=2e-3)
+    assert got.energy <= 1.0 + 2e-3
+    assert got.departure > 0.0  # diffracted light meets R(θd) > R(θi): Schlick rises away from the mirror direction
+    if (snake, incidence_deg) in ABOVE_FRESNEL:
+        assert got.departure > 1.0 - got.energy and got.ratio < 1.05
+    else:
+        assert got.albedo <= 1.01 * got.fresnel
     assert 0.0 < got.specular < got.albedo
+
+
+@pytest.mark.parametrize("snake, incidence_deg", [("sunbeam", 60.0), ("corn", 0.0)])
+def test_tables_reproduce_the_formulas_albedo(snake, incidence_deg, request):
+    """The physical Chebyshev tables (FFTs, the window, the w series: Method M), integrated over the hemisphere
+    by reciprocity (ρ(θi) = ∫ f(ωi, ωv) cos θi dωi with ωv at θi), give Method BR's albedo within 0.3 %: the
+    Sunbeam's ρ > R(60°) is the formula's, not a quadrature's."""
+    field = snake_field(snake, request)
+    got = directional_albedo(field.heights_um, field.pixel_size_um, incidence_deg)
+    tables = bake_chebyshev(field, max_L=8, grid=TexelGrid.from_size(501), units="physical")
+    wi, solid_angle = hemisphere_grid(0.004)
+    view = np.broadcast_to(light_direction(incidence_deg), wi.shape)
+    from_tables = float((tables.evaluate(wi, view, 8, SKIN_F0)[:, 1] * solid_angle).sum())
+    print(f"{snake} at {incidence_deg:g}°: ρ/R = {got.ratio:.4f} (Method BR), {from_tables / got.fresnel:.4f} (tables)")
+    assert from_tables == pytest.approx(got.albedo, rel=3e-3)
