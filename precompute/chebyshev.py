@@ -52,20 +52,28 @@ def chebyshev_nodes(count: int) -> np.ndarray:
     return np.cos(np.pi * (np.arange(count) + 0.5) / count)
 
 
-def coefficients_from_nodes(values: np.ndarray, axis: int = 0) -> np.ndarray:
-    """Chebyshev coefficients c_m of the interpolant through values at first-kind nodes (a DCT-II).
-
-    c_m = (2 − δ_m0)/K Σ_k v_k cos(π m (k + ½)/K), as one matrix product: the bake's K is a few
-    dozen at most and the values span every texel, where BLAS beats K-point FFTs.
-    """
-    count = values.shape[axis]
+def node_transform(count: int) -> np.ndarray:
+    """The (K, K) matrix taking values at K first-kind nodes to the interpolant's Chebyshev
+    coefficients (a DCT-II): c_m = (2 − δ_m0)/K Σ_k v_k cos(π m (k + ½)/K)."""
     m = np.arange(count)
     dct = np.cos(np.pi * m[:, None] * (m[None, :] + 0.5) / count) * (2.0 / count)
     dct[0] *= 0.5
+    return dct
+
+
+def coefficients_from_nodes(values: np.ndarray, axis: int = 0, transform: np.ndarray | None = None) -> np.ndarray:
+    """Chebyshev coefficients c_m of the interpolant through values at first-kind nodes.
+
+    One matrix product with :func:`node_transform` (or ``transform``, whose rows may add other
+    linear functionals of the values): the bake's K is a few dozen at most and the values span
+    every texel, where BLAS beats K-point FFTs.
+    """
+    count = values.shape[axis]
+    transform = node_transform(count) if transform is None else transform
     values = np.asarray(values, dtype=np.float64)
     shape = values.shape
     grouped = values.reshape(math.prod(shape[:axis]), count, math.prod(shape[axis + 1 :]))
-    return np.matmul(dct, grouped).reshape(shape)
+    return np.matmul(transform, grouped).reshape(shape[:axis] + (len(transform),) + shape[axis + 1 :])
 
 
 def evaluate_series(coeffs: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -199,14 +207,16 @@ def bake_chebyshev(
         w = SAMPLE_W_RANGE[0] + (x + 1.0) * 0.5 * (SAMPLE_W_RANGE[1] - SAMPLE_W_RANGE[0])
         report = None if progress is None else (lambda f, m, n=nodes: progress(f, f"{m}, {n} Chebyshev nodes"))
         samples = sample_xyz(engine, w, weights, threads, counts, report, cancelled)
-        coeffs = coefficients_from_nodes(samples[:, :nodes], axis=1)  # (3, K, G, G)
+        # The coefficients and the interpolant at the check points (the basis T_m(x) there applied
+        # to them) in one pass over the samples.
+        dct = node_transform(nodes)
+        transform = np.vstack([dct, np.polynomial.chebyshev.chebvander(CHECK_X, nodes - 1) @ dct])
+        both = coefficients_from_nodes(samples[:, :nodes], axis=1, transform=transform)
+        coeffs, check = both[:, :nodes], both[:, nodes:]  # (3, K, G, G), (3, checks, G, G)
         peak = max(float(samples[1].max()), 1e-300)
         # Each channel against its own peak: a violet line has Z ≫ Y.
         channel_peaks = np.maximum(samples.reshape(3, -1).max(axis=1), 1e-300)
-        # The interpolant at the check points: one matrix product with the basis T_m(x) there.
-        basis = np.polynomial.chebyshev.chebvander(CHECK_X, nodes - 1)  # (checks, K)
-        check = np.matmul(basis, coeffs.reshape(3, nodes, -1))  # (3, checks, G²)
-        misfit = np.abs(check - samples[:, nodes:].reshape(3, len(CHECK_X), -1)).max(axis=(1, 2))
+        misfit = np.abs(check - samples[:, nodes:]).max(axis=(1, 2, 3))
         error = float((misfit / channel_peaks).max())
         attempts.append((nodes, error))
         if error <= tol or nodes >= MAX_NODES:
