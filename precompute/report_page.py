@@ -290,7 +290,7 @@ def albedo_lines(result: dict, args) -> list[str]:
         return []
     field = result["field"]
     sigma = default_sigma_s_um(field.size_um)
-    table = [[f"{a.incidence_deg:g}°", f"{a.albedo:.4f}", f"{a.fresnel:.4f}", f"{a.ratio:.3f}", _pct(a.energy),
+    table = [[f"{a.incidence_deg:g}°", f"{a.albedo:.4f}", f"{a.fresnel:.4f}", f"{a.ratio:.3f}", f"{a.energy:.3f}",
               f"{a.departure:+.3f}", _pct(a.lobe_fraction)] for a in albedos]
     return (["## Physical brightness: directional albedo", "",
              f"ρ(θi) = ∫ f cos θv dωv of the physical BRDF (MODEL.md §7: R(θd)·(4πσs²/λ²)·(G/w²)·|S|², Schlick R "
