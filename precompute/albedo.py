@@ -4,7 +4,8 @@
 light (luminance Y, or one wavelength for a laser line) that the surface reflects. A flat field
 reflects R(θi) (Schlick) where its mirror lobe is narrow; a rough one scatters that energy into its
 diffraction lobes. :func:`directional_albedo` also splits ρ into the specular cone (the mirror
-lobe's width around the mirror direction) and the diffraction lobes outside it.
+lobe's width around the mirror direction) and the diffraction lobes outside it, and ρ/R(θi) into
+the energy the lobes keep above the horizon and the formula's own departure (:class:`Albedo`).
 
 Quadrature. MODEL.md's identity du dv = cos θv dωv makes ρ = ∫ f du dv, but on the (u, v) disc the
 integrand carries G ∝ 1/cos θv, an integrable singularity at the horizon where a wide lobe at
