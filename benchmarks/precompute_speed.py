@@ -31,8 +31,7 @@ CASES = {"512": (512, 501, 8), "4096": (4096, 101, 4)}
 
 
 def _field(path: str):
-    """The benchmark's finger field, written by the parent process (generating a 4096² one peaks
-    at 2.4 GB, which would hide the bake's own peak)."""
+    """The benchmark's finger field, from the file :func:`write_field` wrote."""
     import numpy as np
 
     from precompute.heightfield import HeightField
@@ -40,14 +39,16 @@ def _field(path: str):
     return HeightField(np.load(path), 0.1, "finger")
 
 
-def _write_field(size_px: int, path: Path) -> str:
+def write_field(size_px: str, path: str) -> dict:
+    """Generate the finger field into ``path``, in a process of its own: generating a 4096² one peaks at
+    2.4 GB, and a process forked from one that large starts with that peak as its own ru_maxrss."""
     import numpy as np
 
     from precompute.procedural import finger_nanostructure
 
-    field = finger_nanostructure(size_px, 0.1, ridge_spacing_um=1.2, height_um=0.44, seed=0, ridge_axis="x")
+    field = finger_nanostructure(int(size_px), 0.1, ridge_spacing_um=1.2, height_um=0.44, seed=0, ridge_axis="x")
     np.save(path, field.heights_um)
-    return str(path)
+    return {}
 
 
 def measure_bake(case: str, path: str) -> dict:
@@ -166,7 +167,8 @@ def report_bake(case: str, targets: str) -> None:
 
     size, resolution, max_L = CASES[case]
     with tempfile.TemporaryDirectory() as tmp:
-        path = _write_field(size, Path(tmp) / "field.npy")
+        path = str(Path(tmp) / "field.npy")
+        _in_subprocess("field", str(size), path)
         # Throughputs before and after the bake, the best of each: the floor is never flattered by a busy machine.
         before = _in_subprocess("throughputs", case, path)
         bake = _in_subprocess("bake", case, path)
@@ -200,6 +202,6 @@ if __name__ == "__main__":
     if len(sys.argv) >= 3 and sys.argv[1] == "--measure":
         kind, args = sys.argv[2], sys.argv[3:]
         print(json.dumps({"bake": measure_bake, "throughputs": measure_throughputs,
-                          "reference": measure_reference}[kind](*args)))
+                          "reference": measure_reference, "field": write_field}[kind](*args)))
     else:
         main()
