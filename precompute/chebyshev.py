@@ -135,20 +135,6 @@ def node_count(decay: np.ndarray, max_L: int, tol: float) -> int:
     return int(min(MAX_NODES, max(max_L + 1, nodes)))
 
 
-def sample_xyz(
-    engine: SpectrumGrid,
-    w_samples: np.ndarray,
-    weights: SpectralWeights,
-    threads: int,
-    counts: FlopCount,
-    progress: Callable[[float, str], None] | None,
-    cancelled: Callable[[], bool] | None,
-) -> np.ndarray:
-    """Σ_λ |S|² · weights on the texel grid at each w: shape (3, len(w), G, G), float64."""
-    return spectral_sum(engine, w_samples, weights.wavelengths_um, weights.weights, threads, counts, progress,
-                        cancelled)
-
-
 def bake_chebyshev(
     field,
     max_L: int = DEFAULT_MAX_L,
@@ -206,7 +192,8 @@ def bake_chebyshev(
         x = np.concatenate([chebyshev_nodes(nodes), CHECK_X])
         w = SAMPLE_W_RANGE[0] + (x + 1.0) * 0.5 * (SAMPLE_W_RANGE[1] - SAMPLE_W_RANGE[0])
         report = None if progress is None else (lambda f, m, n=nodes: progress(f, f"{m}, {n} Chebyshev nodes"))
-        samples = sample_xyz(engine, w, weights, threads, counts, report, cancelled)
+        # Σ_λ |S|² · weights on the texel grid at each w: (3, len(w), G, G), float64.
+        samples = spectral_sum(engine, w, weights.wavelengths_um, weights.weights, threads, counts, report, cancelled)
         # The coefficients and the interpolant at the check points (the basis T_m(x) there applied
         # to them) in one pass over the samples.
         dct = node_transform(nodes)

@@ -108,19 +108,16 @@ def coherence_model(shape_px: tuple[int, int], pixel_size_um: float, sigma_s_um:
     """
     ny, nx = shape_px
     short = min(nx, ny)
-    if tiles == "auto":
+    count = None if tiles == "auto" else int(tiles)
+    if count is not None and count < 1:
+        raise ValueError(f"tiles must be 'auto' or a count ≥ 1, got {tiles!r}")
+    if count is None or count == 1:
         sigma = default_sigma_s_um((nx * pixel_size_um, ny * pixel_size_um)) if sigma_s_um is None else sigma_s_um
         edge = TILE_SIGMAS * sigma / pixel_size_um
-        if short < 2.0 * edge:
+        if count == 1 or short < 2.0 * edge:
             return sigma, Tiling((nx, ny))
         edge = smooth_size(int(round(edge)))
     else:
-        count = int(tiles)
-        if count < 1:
-            raise ValueError(f"tiles must be 'auto' or a count ≥ 1, got {tiles!r}")
-        if count == 1:
-            sigma = default_sigma_s_um((nx * pixel_size_um, ny * pixel_size_um)) if sigma_s_um is None else sigma_s_um
-            return sigma, Tiling((nx, ny))
         edge = smooth_size(math.ceil(2.0 * short / (count + 1)))  # N tiles, half overlapping, span the axis
         sigma = edge * pixel_size_um / TILE_SIGMAS if sigma_s_um is None else sigma_s_um
     if edge < MIN_TILE_PX:

@@ -87,13 +87,14 @@ def bake_taylor_set(
     n = np.arange(top + 1)
     acc = {L: np.zeros((3, L, grid.size, grid.size)) for L in orders}
     steps = tiling.count * weights.count
+    # Every tile has the same shape, so one window per wavelength serves them all.
+    windows = [GridWindow.build(g, g, lam, tiling.size_px, tiling.size_um(field.pixel_size_um), sigma, np.complex128)
+               for lam in weights.wavelengths_um]
     for t, tile in enumerate(tiling.tiles(field.heights_um)):
         spectra_t = np.ascontiguousarray(height_power_spectra(tile - tile.mean(), top).transpose(0, 2, 1))
-        for k_lam, lam in enumerate(weights.wavelengths_um):
+        for k_lam, (lam, window) in enumerate(zip(weights.wavelengths_um, windows, strict=True)):
             if cancelled is not None and cancelled():
                 raise BakeCancelled()
-            window = GridWindow.build(g, g, lam, tiling.size_px, tiling.size_um(field.pixel_size_um), sigma,
-                                      np.complex128)
             # Â_n = i^n (2k)^n A_n, so that (2k)^p D_p = Re Σ_{n+m=p} Â_n conj(Â_m).
             factor = (1j) ** n * (2.0 * (2.0 * math.pi / lam)) ** n
             planes = window.apply(spectra_t)
