@@ -15,27 +15,24 @@ Interface (what artists connect; documented in the README):
 
 Inside, for each light the render uses (:func:`.lights.render_lights`, at most
 ``contract.MAX_LIGHTS``): the light's driven data, one light-sample group per sample
-(:mod:`.light_samples`), the table lookup (:mod:`.table_lookup`) × the sample's irradiance
-(× its visibility, traced by ``shaders/chebdiff.osl`` in Cycles with OSL), converted from
-XYZ to the working space and multiplied by the light's colour; the world's term through the
-BRDF's draws. Each term is mapped into the working space's gamut (luminance kept, saturation
-lowered until no channel is negative), × Strength × Mask, and emitted by its own closure.
+(:mod:`.light_samples`), the table lookup (:mod:`.table_lookup`) × the sample's irradiance,
+converted from XYZ to the working space and multiplied by the light's colour; the world's
+term through the BRDF's draws. In Cycles with OSL the same function is built from script
+nodes instead (:mod:`.osl_group`), which also trace each sample's shadow ray. Each term is
+mapped into the working space's gamut (luminance kept, saturation lowered until no channel
+is negative), × Strength × Mask, and emitted by its own closure.
 
 The inside is the add-on's: :func:`build` rebuilds it in place, so the materials using
 the group keep every node, link and value of their own.
 """
 from __future__ import annotations
 
-import hashlib
-import importlib.util
 import json
 import math
-import sys
-from pathlib import Path
 
 import bpy
 
-from . import colour, contract, light_samples, lights, nodes, table_lookup
+from . import colour, contract, light_samples, lights, nodes, osl_group, table_lookup
 
 INPUTS = [
     ("Normal", "NodeSocketVector", (0.0, 0.0, 0.0), {"hide_value": True}),
@@ -50,10 +47,8 @@ OUTPUTS = [("Shader", "NodeSocketShader"), ("Colour", "NodeSocketColor")]
 XYZ_GROUP = "chebdiff XYZ to RGB"
 GAMUT_GROUP = "chebdiff Gamut"
 GAMUT_VERSION = 2
-OSL_TEXT = "chebdiff_visibility.osl"
 #: The layout of a group's inside: a group built by another layout is rebuilt.
-FORMAT_VERSION = 3
-OSL_PATH = Path(__file__).resolve().parents[1] / "shaders" / "chebdiff.osl"
+FORMAT_VERSION = 4
 #: Scale of the shading position fed to the white noise that jitters light samples.
 JITTER_SCALE = 1.0e4
 
@@ -102,56 +97,6 @@ def gamut_group():
     return group
 
 
-# --------------------------------------------------------------------------- OSL visibility
-
-def ensure_osl_path() -> None:
-    """Make Cycles' ``oslquery`` importable (bpy as a module lacks Blender's site-packages)."""
-    if importlib.util.find_spec("oslquery") is not None:
-        return
-    base = Path(bpy.utils.resource_path("LOCAL")) / "python" / "lib"
-    for candidate in sorted(base.glob("python3*/site-packages")):
-        if (candidate / "oslquery").exists() and str(candidate) not in sys.path:
-            sys.path.append(str(candidate))
-
-
-def _osl_digest() -> str:
-    """Which visibility script a group was built with (an updated add-on rebuilds its groups)."""
-    return hashlib.sha256(OSL_PATH.read_bytes()).hexdigest()[:16]
-
-
-def osl_text():
-    """The internal text holding ``shaders/chebdiff.osl`` (refreshed from the add-on's copy)."""
-    source = OSL_PATH.read_text(encoding="utf-8")
-    text = bpy.data.texts.get(OSL_TEXT)
-    if text is None:
-        text = bpy.data.texts.new(OSL_TEXT)
-        text.from_string(source)
-    elif text.as_string().rstrip() != source.rstrip():
-        text.clear()
-        text.from_string(source)
-    return text
-
-
-def _visibility_node(b: nodes.Builder, text, shadow, name: str):
-    """An OSL script node (its bytecode stored in the node, so a saved file needs no add-on)."""
-    import cycles.osl  # the Cycles add-on, always present in Blender
-
-    ensure_osl_path()  # before assigning the script: its RNA update asks Cycles to compile it
-    node = b.tree.nodes.new("ShaderNodeScript")
-    node.name = node.label = name
-    node.mode = "INTERNAL"
-    node.script = text
-    if not len(node.inputs):
-        errors = []
-        ok = cycles.osl.update_script_node(node, lambda kind, message: errors.append(message) if "ERROR" in kind
-                                           else None)
-        if not ok or errors:
-            raise RuntimeError(f"OSL compilation of {OSL_TEXT} failed: {'; '.join(errors) or 'see the console'}")
-    depth = b.feed(node.inputs["Shadow"], shadow)
-    b.place(node, depth + 1)
-    return node.outputs["Visibility"]
-
-
 # --------------------------------------------------------------------------- the group
 
 def _frame(b: nodes.Builder, gin):
@@ -178,14 +123,13 @@ def _jitter(b: nodes.Builder, position, seed: float):
 
 
 class _Term:
-    """The pieces one build shares: frame, view, lookups, the BRDF's draws, OSL visibility."""
+    """The pieces one node-path build shares: frame, view, lookups, the BRDF's draws."""
 
-    def __init__(self, b: nodes.Builder, gin, tables: dict, path: str, mode: str, pairs: int):
+    def __init__(self, b: nodes.Builder, gin, tables: dict, mode: str, pairs: int):
         self.b, self.gin, self.tables, self.mode = b, gin, tables, mode
         self.t, self.bt, self.n, self.position, view_world = _frame(b, gin)
         self.view = b.local(view_world, self.t, self.bt, self.n)
         self.f0 = gin.outputs["F0"]
-        self.text = osl_text() if path == "OSL" else None
         self.pairs = pairs
         self._groups: dict[str, object] = {}
         self._draws = None
@@ -208,10 +152,6 @@ class _Term:
 
     def density(self, light):
         return self.b.group(self._group("density"), [(0, light), (1, self.view)]).outputs[0]
-
-    def visible(self, shadow, name: str):
-        """× the OSL visibility of the shadow vector (1 without OSL)."""
-        return _visibility_node(self.b, self.text, shadow, name) if self.text is not None else 1.0
 
     def world(self, local):
         b = self.b
@@ -270,9 +210,7 @@ def _light(term: _Term, k: int, obj, layout: str, data: dict):
     if layout == "POINT":
         centre = (0.5, 0.5, 0.0) if obj.data.type == "AREA" else (0.0, 0.0, 0.0)
         node = _light_group(term, k, obj, data, centre, (0.0, 0.0, 0.0), f"Light {k} Sample")
-        weight = b.math("MULTIPLY", node.outputs["Irradiance"], term.visible(node.outputs["Shadow"],
-                                                                            f"Light {k} Visibility"))
-        return b.vmath("SCALE", term.lookup(node.outputs["Light"]), scale=weight)
+        return b.vmath("SCALE", term.lookup(node.outputs["Light"]), scale=node.outputs["Irradiance"])
     total = None
     for j, (_, draw_world, draw_density, draw_xyz) in enumerate(term.draws()):
         node = _light_group(term, k, obj, data, _jitter(b, term.position, k + 0.01 * (j + 1)), draw_world,
@@ -280,12 +218,9 @@ def _light(term: _Term, k: int, obj, layout: str, data: dict):
         term.hits[j].append(node.outputs["Hit"])
         radiance = b.math("DIVIDE", node.outputs["Radiance"], float(term.pairs))
         light_weight = b.math("MULTIPLY", _power_weight(b, node.outputs["Light Density"],
-                                                        term.density(node.outputs["Light"])),
-                              b.math("MULTIPLY", radiance, term.visible(node.outputs["Shadow"],
-                                                                        f"Light {k} Visibility {j}")))
+                                                        term.density(node.outputs["Light"])), radiance)
         hit_weight = b.math("MULTIPLY", _power_weight(b, draw_density, node.outputs["Hit Density"]),
-                            b.math("MULTIPLY", b.math("MULTIPLY", radiance, node.outputs["Hit"]),
-                                   term.visible(node.outputs["Hit Shadow"], f"Light {k} Hit Visibility {j}")))
+                            b.math("MULTIPLY", radiance, node.outputs["Hit"]))
         xyz = b.vmath("ADD", b.vmath("SCALE", term.lookup(node.outputs["Light"]), scale=light_weight),
                       b.vmath("SCALE", draw_xyz, scale=hit_weight))
         total = xyz if total is None else b.vmath("ADD", total, xyz)
@@ -294,7 +229,7 @@ def _light(term: _Term, k: int, obj, layout: str, data: dict):
 
 def _world(term: _Term, image, to_rgb):
     """RGB of the world seen through the BRDF's draws: L_world(ωi) (f cos θi) / p(ωi), where no area
-    light is met (and, with OSL, nothing blocks the way)."""
+    light is met."""
     b = term.b
     total = None
     for j, (_, draw_world, draw_density, draw_xyz) in enumerate(term.draws()):
@@ -304,8 +239,6 @@ def _world(term: _Term, image, to_rgb):
         valid = b.math("GREATER_THAN", draw_density, 0.0)
         weight = b.math("DIVIDE", b.math("MULTIPLY", valid, open_sky),
                         b.math("MULTIPLY", b.math("MAXIMUM", draw_density, 1e-30), term.pairs))
-        weight = b.math("MULTIPLY", weight, term.visible(b.vmath("SCALE", draw_world, scale=light_samples.SUN_DISTANCE),
-                                                         f"World Visibility {j}"))
         radiance = b.node("ShaderNodeTexEnvironment", [(0, draw_world)], image=image, interpolation="Linear",
                           projection="EQUIRECTANGULAR", name=f"World Radiance {j}").outputs["Color"]
         rgb = b.vmath("MULTIPLY", b.group(to_rgb, [(0, b.vmath("SCALE", draw_xyz, scale=weight))]).outputs[0], radiance)
@@ -334,8 +267,12 @@ class _Terms:
 
     def add(self, rgb) -> None:
         b = self.b
-        mapped = b.vmath("SCALE", b.group(gamut_group(), [(0, rgb), (1, self.luminance)]).outputs[0],
-                         scale=self.weight)
+        self.add_mapped(b.vmath("SCALE", b.group(gamut_group(), [(0, rgb), (1, self.luminance)]).outputs[0],
+                                scale=self.weight))
+
+    def add_mapped(self, mapped) -> None:
+        """Add a term already in the gamut and × Strength × Mask."""
+        b = self.b
         emission = b.node("ShaderNodeEmission", [(0, mapped), (1, 1.0)]).outputs[0]
         self.shader = emission if self.shader is None else b.node("ShaderNodeAddShader",
                                                                   [(0, self.shader), (1, emission)]).outputs[0]
@@ -354,19 +291,24 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     ``tables``: {"meta": table_lookup.lookup_meta(record), "L", "images", "domain_image",
     "sampling", "world"} (images as datablocks, "world" the captured world or None; an empty
     ``images`` list builds a black term); ``light_layouts``: [(light object, 'POINT' | 'SHAPE')];
-    ``path``: 'OSL' (visibility traced) or 'NODES'; ``mode``: 'LINEAR' or 'MANUAL' (:mod:`.table_lookup`);
+    ``path``: 'OSL' (:mod:`.osl_group`: script nodes, shadows traced) or 'NODES'; ``mode`` (the
+    node path's): 'LINEAR' or 'MANUAL' (:mod:`.table_lookup`);
     ``soft_samples``: the light and BRDF draws per render sample for lights of visible size.
     """
     nodes.rebuild_group(group, INPUTS, OUTPUTS)
     b = nodes.Builder(group)
     gin, gout = nodes.group_io(group, b)
-    to_rgb = xyz_group()
     weight = b.math("MULTIPLY", gin.outputs["Strength"], gin.outputs["Mask"])
     luminance = [float(x) for x in colour.working_luminance()]
     terms = _Terms(b, weight, luminance)
     world = tables.get("world")
-    if tables["images"]:
-        term = _Term(b, gin, tables, path, mode, pairs_needed(light_layouts, soft_samples, world is not None))
+    pairs = pairs_needed(light_layouts, soft_samples, world is not None)
+    if tables["images"] and path == "OSL":
+        for mapped in osl_group.terms(b, gin, tables, light_layouts, pairs):
+            terms.add_mapped(mapped)
+    elif tables["images"]:
+        to_rgb = xyz_group()
+        term = _Term(b, gin, tables, mode, pairs)
         for k, (obj, layout) in enumerate(light_layouts):
             data = lights.light_nodes(b, k, obj)
             light_xyz = _light(term, k, obj, layout, data)
@@ -390,7 +332,7 @@ def build_record(tables: dict, light_layouts: list, path: str, mode: str, soft_s
         "sampling": {k: image.name for k, image in (tables.get("sampling") or {}).items()},
         "world": tables["world"].get(contract.WORLD_SIGNATURE_PROPERTY) if tables.get("world") is not None else None,
         "meta": tables["meta"], "L": tables["L"], "path": path, "mode": mode, "soft_samples": soft_samples,
-        "format": FORMAT_VERSION, "osl": _osl_digest() if path == "OSL" else None,
+        "format": FORMAT_VERSION, "osl": osl_group.digest() if path == "OSL" else None,
         "space": colour.scene_working_space(),
         "lights": [lights.signature(obj, layout) for obj, layout in light_layouts],
     }

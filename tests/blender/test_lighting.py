@@ -160,11 +160,12 @@ POINT_LIKE = {
 }
 
 
+@pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
 @pytest.mark.parametrize("case", sorted(POINT_LIKE))
-def test_point_like_lights_match_the_specification(case, empty_scene, bpy_module, tables, tmp_path):
+def test_point_like_lights_match_the_specification(case, osl, empty_scene, bpy_module, tables, tmp_path):
     """Each light type at its centre: cone, units, colour, exposure and specular factor, pixel for pixel."""
     bpy = bpy_module
-    material, _ = scene_without_sun(bpy, empty_scene, tables, size=32)
+    material, _ = scene_without_sun(bpy, empty_scene, tables, osl=osl, size=32)
     kind, location, rotation, settings = POINT_LIKE[case]
     light = add_light(bpy, kind, location, rotation, color=(1.0, 0.6, 0.3), exposure=0.5, specular_factor=0.8,
                       **settings)
@@ -175,7 +176,7 @@ def test_point_like_lights_match_the_specification(case, empty_scene, bpy_module
     expected = to_pixels([((xyz * irradiance_of(light, points)[:, None]).reshape(hit.shape + (3,)),
                            (1.0, 0.6, 0.3))], hit)
     result = compare(pixels, expected)
-    print(f"{case} light: {result}")
+    print(f"{case} light/{'osl' if osl else 'nodes'}: {result}")
     assert result["peak"] > 0.01 and result["ok"], result
 
 
@@ -232,12 +233,13 @@ SHAPED = {
 }
 
 
+@pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
 @pytest.mark.parametrize("case", sorted(SHAPED))
-def test_lights_of_visible_size_converge_to_their_integral(case, empty_scene, bpy_module, tables, tmp_path):
+def test_lights_of_visible_size_converge_to_their_integral(case, osl, empty_scene, bpy_module, tables, tmp_path):
     """A large tilted area light, a 5° sun, a 25 cm sphere: p95 of |ΔY| ≤ 3 % of p99.5 after 1024 samples."""
     bpy = bpy_module
     size = 16
-    material, _ = scene_without_sun(bpy, empty_scene, tables, size=size)
+    material, _ = scene_without_sun(bpy, empty_scene, tables, osl=osl, size=size)
     kind, location, rotation, settings = SHAPED[case]
     light = add_light(bpy, kind, location, rotation, **settings)
     material.chebdiff.soft_samples = 2
@@ -250,7 +252,8 @@ def test_lights_of_visible_size_converge_to_their_integral(case, empty_scene, bp
     expected = to_pixels([(shaped_reference(tables, light, points, frame, view).reshape(hit.shape + (3,)),
                            (1.0, 1.0, 1.0))], hit)
     error, ratio = luminance_error(pixels, expected, hit)
-    print(f"{case}: p95 |ΔY| {error:.2%} of p99.5 after 1024 samples, total Y ratio {ratio:.4f}")
+    print(f"{case}/{'osl' if osl else 'nodes'}: p95 |ΔY| {error:.2%} of p99.5 after 1024 samples, "
+          f"total Y ratio {ratio:.4f}")
     assert error <= 0.03 and abs(ratio - 1) <= 0.02
 
 
@@ -293,14 +296,15 @@ def world_reference(tables, radiance_of, frame, view, n: int = 400):
     return np.array(out)
 
 
+@pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
 @pytest.mark.parametrize("world", ["uniform", "image"])
-def test_world_lights_the_skin(world, empty_scene, bpy_module, tables, tmp_path):
+def test_world_lights_the_skin(world, osl, empty_scene, bpy_module, tables, tmp_path):
     """A uniform white world: every pixel within 10 % of the hemisphere's integral. An HDR-like image
     (a sky gradient and a bright patch): p95 of |ΔY| ≤ 5 % of p99.5 against the same image's integral."""
     bpy = bpy_module
     pkg = empty_scene
     size = 8
-    material, _ = scene_without_sun(bpy, pkg, tables, size=size)
+    material, _ = scene_without_sun(bpy, pkg, tables, osl=osl, size=size)
     scene = bpy.context.scene
     tree = scene.world.node_tree
     background = tree.nodes["Background"]
@@ -337,7 +341,7 @@ def test_world_lights_the_skin(world, empty_scene, bpy_module, tables, tmp_path)
     error, ratio = luminance_error(pixels, expected, hit)
     weights = rec709_luminance()
     per_pixel = np.abs(pixels[hit] @ weights / (expected[hit] @ weights) - 1)
-    print(f"{world} world: p95 |ΔY| {error:.2%} of p99.5, worst pixel {per_pixel.max():.2%}, total ratio {ratio:.4f}")
+    print(f"{world} world/{'osl' if osl else 'nodes'}: p95 |ΔY| {error:.2%} of p99.5, worst pixel {per_pixel.max():.2%}, total ratio {ratio:.4f}")
     if world == "uniform":
         assert per_pixel.max() <= 0.10
     else:

@@ -1,0 +1,249 @@
+"""The diffraction group's inside for Cycles with Open Shading Language.
+
+Cycles runs each node of an OSL material as a shader layer of its own, so the Math-node
+network of the node path (thousands of nodes for eight lights) would cost several times
+its price in SVM. Here the same function is a few script nodes (``shaders/osl``), with only
+the table lookups left as Image Texture nodes between them: OSL cannot read an image packed
+into a .blend, so a script ends where a lookup must happen and the next one starts from its
+result.
+
+- The frame: ``chebdiff_frame`` (T, B, N and the view, from the group's inputs and the
+  Geometry node).
+- Each BRDF draw j: ``chebdiff_brdf_row`` → rows texel → ``chebdiff_brdf_column`` →
+  columns texel → ``chebdiff_brdf_direction`` → the tables and the density texel there →
+  ``chebdiff_series`` → ``chebdiff_term`` (the draw's Lookup and Density).
+- Each light k: per draw (or once, at its centre) ``chebdiff_light`` (the sample, its shadow
+  rays, the BRDF draw's hit) → the tables and the density texel → ``chebdiff_series`` →
+  ``chebdiff_term``, whose XYZ the next draw's term continues; the last one's RGB is the term.
+- The world: per draw the captured world image → ``chebdiff_world``, chained likewise.
+
+Every term comes out in the working space's gamut, × Strength × Mask. The scripts' bytecode
+is stored in their nodes and their sources in internal texts (the shared ``chebdiff.h``
+inlined), so a saved file renders on a Blender without chebdiff.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import sys
+from pathlib import Path
+
+import bpy
+
+from . import colour, lights, nodes
+
+SHADER_DIR = Path(__file__).resolve().parents[1] / "shaders" / "osl"
+HEADER = "chebdiff.h"
+#: Seeds of the random numbers: BRDF draw j hashes DRAW_SEED + DRAW_STRIDE·j (+ 0…4), light k's
+#: sample j hashes LIGHT_SEED + DRAW_STRIDE·k + j (+ 0.5).
+DRAW_SEED, LIGHT_SEED, DRAW_STRIDE = 100.0, 1000.0, 10.0
+#: Tables one series script sums (more tables chain more of them).
+SERIES_TABLES = 8
+
+
+def ensure_osl_path() -> None:
+    """Make Cycles' ``oslquery`` importable (bpy as a module lacks Blender's site-packages)."""
+    if importlib.util.find_spec("oslquery") is not None:
+        return
+    base = Path(bpy.utils.resource_path("LOCAL")) / "python" / "lib"
+    for candidate in sorted(base.glob("python3*/site-packages")):
+        if (candidate / "oslquery").exists() and str(candidate) not in sys.path:
+            sys.path.append(str(candidate))
+
+
+def shader_source(name: str) -> str:
+    """``shaders/osl/<name>.osl`` with the shared header inlined where it is included."""
+    header = (SHADER_DIR / HEADER).read_text(encoding="utf-8")
+    source = (SHADER_DIR / f"{name}.osl").read_text(encoding="utf-8")
+    return source.replace(f'#include "{HEADER}"', header.rstrip())
+
+
+def shader_names() -> list[str]:
+    return sorted(path.stem for path in SHADER_DIR.glob("*.osl"))
+
+
+def digest() -> str:
+    """Which shaders a group was built with (an updated add-on rebuilds its groups)."""
+    sha = hashlib.sha256()
+    for name in shader_names():
+        sha.update(shader_source(name).encode("utf-8"))
+    return sha.hexdigest()[:16]
+
+
+def script_text(name: str):
+    """The internal text ``<name>.osl`` holding the shader's source (refreshed from the add-on's copy)."""
+    source = shader_source(name)
+    text = bpy.data.texts.get(f"{name}.osl")
+    if text is None:
+        text = bpy.data.texts.new(f"{name}.osl")
+        text.from_string(source)
+    elif text.as_string().rstrip() != source.rstrip():
+        text.clear()
+        text.from_string(source)
+    return text
+
+
+def script_node(b: nodes.Builder, name: str, inputs=(), label: str | None = None):
+    """A script node running shader ``name`` (compiled when its text is assigned; the bytecode
+    stays in the node), its inputs fed from (socket name, socket or constant) pairs."""
+    import cycles.osl  # the Cycles add-on, always present in Blender
+
+    ensure_osl_path()  # before assigning the script: its RNA update asks Cycles to compile it
+    node = b.tree.nodes.new("ShaderNodeScript")
+    node.label = label or name
+    if label:
+        node.name = label
+    node.mode = "INTERNAL"
+    node.script = script_text(name)
+    if not len(node.outputs):
+        errors = []
+        ok = cycles.osl.update_script_node(node, lambda kind, message: errors.append(message) if "ERROR" in kind
+                                           else None)
+        if not ok or errors:
+            raise RuntimeError(f"OSL compilation of {name}.osl failed: {'; '.join(errors) or 'see the console'}")
+    depth = 0
+    for key, value in inputs:
+        depth = max(depth, b.feed(node.inputs[key], value))
+    b.place(node, depth + 1)
+    return node
+
+
+class _Builder:
+    """What every script of one group shares: the frame, the grid, the colour conversion."""
+
+    def __init__(self, b: nodes.Builder, gin, tables: dict, pairs: int):
+        self.b, self.gin, self.tables, self.pairs = b, gin, tables, pairs
+        meta = self.meta = tables["meta"]
+        geometry = b.node("ShaderNodeNewGeometry")
+        frame = script_node(b, "chebdiff_frame", [
+            ("NormalIn", gin.outputs["Normal"]), ("TangentIn", gin.outputs["Tangent"]),
+            ("Orientation", gin.outputs["Orientation"]), ("GeometryNormal", geometry.outputs["Normal"]),
+            ("GeometryTangent", geometry.outputs["Tangent"]), ("Incoming", geometry.outputs["Incoming"])])
+        self.frame = [(key, frame.outputs[key]) for key in ("Tangent", "Bitangent", "Normal")]
+        self.view = frame.outputs["View"]
+        self.grid = [("GridHalfCount", int(meta["grid_half_count"])), ("GridExponent", float(meta["grid_exponent"])),
+                     ("GridExtent", float(meta["grid_extent"]))]
+        matrix = colour.working_matrix()
+        strength = b.math("MULTIPLY", gin.outputs["Strength"], gin.outputs["Mask"])
+        self.colour = [(f"Row{k}", [float(x) for x in matrix[k]]) for k in range(3)] + [
+            ("Luminance", [float(x) for x in colour.working_luminance()]), ("Strength", strength)]
+
+    def _texel(self, image, coordinate):
+        return self.b.node("ShaderNodeTexImage", [(0, coordinate)], image=image, interpolation="Closest",
+                           extension="EXTEND")
+
+    def series(self, light, coordinate):
+        """Σ_m scales[m] table_m(s, t) basis_m(w) at the tables' coordinate of direction ``light``."""
+        b, meta, tables = self.b, self.meta, self.tables
+        images = tables["images"][: tables["L"]]
+        fitted = meta["method"] == "chebyshev" and meta["domain"] != "paper"
+        common = [("Light", light), ("View", self.view), ("Method", 1 if meta["method"] == "taylor" else 0),
+                  ("FittedDomain", int(fitted))]
+        if fitted:
+            common.append(("Domain", nodes.image_node(b, tables["domain_image"], coordinate, "Linear")))
+        total = None
+        for first in range(0, len(images), SERIES_TABLES):
+            chunk = images[first:first + SERIES_TABLES]
+            inputs = common + [("First", first), ("Count", len(chunk)), ("Partial", total)]
+            inputs += [(f"Table{i}", nodes.image_node(b, image, coordinate, "Linear")) for i, image in enumerate(chunk)]
+            inputs += [(f"Scale{i}", float(meta["scales"][first + i])) for i in range(len(chunk))]
+            total = script_node(b, "chebdiff_series", inputs).outputs["Sum"]
+        return total
+
+    def term(self, light, coordinate, pdf_coordinate=None, weighting=(), label=None):
+        """The term script for direction ``light``: its Lookup, Density, XYZ and RGB outputs."""
+        meta = self.meta
+        inputs = [("Light", light), ("View", self.view), ("F0", self.gin.outputs["F0"]),
+                  ("Physical", int(meta["units"] == "physical")), ("Sum", self.series(light, coordinate)),
+                  ("HemisphereShare", float(meta["hemisphere_share"])), ("GridExtent", float(meta["grid_extent"]))]
+        if pdf_coordinate is not None:
+            inputs.append(("Pdf", self._texel(self.tables["sampling"]["pdf"], pdf_coordinate).outputs["Color"]))
+        return script_node(self.b, "chebdiff_term", inputs + list(weighting) + self.colour, label)
+
+    def draw(self, j: int):
+        """BRDF draw ``j``: (its direction node, its term node)."""
+        b, meta, sampling = self.b, self.meta, self.tables["sampling"]
+        seed = DRAW_SEED + DRAW_STRIDE * j
+        row = script_node(b, "chebdiff_brdf_row", [("Seed", seed), ("RowSlots", int(meta["row_slots"]))])
+        row_texel = self._texel(sampling["rows"], row.outputs["Coordinate"]).outputs["Color"]
+        column = script_node(b, "chebdiff_brdf_column", [
+            ("Seed", seed), ("RowTexel", row_texel), ("ColumnSlots", int(meta["column_slots"])), self.grid[0]])
+        columns = self._texel(sampling["columns"], column.outputs["Coordinate"])
+        direction = script_node(b, "chebdiff_brdf_direction", [
+            ("Seed", seed), ("RowTexel", row_texel), ("Columns", columns.outputs["Color"]),
+            ("ColumnsAlpha", columns.outputs["Alpha"]), ("ColumnSlots", int(meta["column_slots"])),
+            *self.frame, ("View", self.view), ("HemisphereShare", float(meta["hemisphere_share"])), *self.grid],
+            label=f"BRDF Draw {j}")
+        term = self.term(direction.outputs["Light"], direction.outputs["Coordinate"],
+                         direction.outputs["PdfCoordinate"], label=f"BRDF Draw {j} Lookup")
+        return direction, term
+
+
+def _light_inputs(obj, data: dict) -> list:
+    """The light script's inputs for this light's type, from its driven data (:func:`.lights.light_nodes`)."""
+    light = obj.data
+    if light.type == "SUN":
+        return [("Type", 0), ("Rotation", data["rotation"]), ("Power", data["power"]), ("Angle", data["angle"])]
+    transform = [("Location", data["location"]), ("Rotation", data["rotation"]), ("Scale", data["scale"]),
+                 ("Power", data["power"]), ("Normalize", data["normalize"])]
+    if light.type in ("POINT", "SPOT"):
+        spot = light.type == "SPOT"
+        return [("Type", 1), *transform, ("Radius", data["radius"]), ("IsSpot", 1.0 if spot else 0.0),
+                ("SpotSize", data["spot_size"] if spot else 3.141592653589793),
+                ("SpotBlend", data["spot_blend"] if spot else 0.0)]
+    size_y = data["size_y"] if light.shape in ("RECTANGLE", "ELLIPSE") else data["size"]
+    return [("Type", 2), *transform, ("SizeX", data["size"]), ("SizeY", size_y),
+            ("IsEllipse", 1.0 if light.shape in ("DISK", "ELLIPSE") else 0.0)]
+
+
+def terms(b: nodes.Builder, gin, tables: dict, light_layouts: list, pairs: int) -> list:
+    """The RGB sockets of every light's term and the world's, each into the gamut × Strength × Mask.
+
+    ``pairs``: the BRDF draws per render sample (:func:`.diffraction_group.pairs_needed`).
+    """
+    s = _Builder(b, gin, tables, pairs)
+    draws = [s.draw(j) for j in range(pairs)]
+    open_sky = [1.0] * pairs
+    out = []
+    for k, (obj, layout) in enumerate(light_layouts):
+        data = lights.light_nodes(b, k, obj)
+        common = [*s.frame, ("View", s.view), *_light_inputs(obj, data), *s.grid]
+        if layout == "POINT":
+            sample = script_node(b, "chebdiff_light", common + [("Centre", 1)], label=f"Light {k} Sample")
+            term = s.term(sample.outputs["Light"], sample.outputs["Coordinate"],
+                          weighting=[("Radiance", sample.outputs["Radiance"]), ("Colour", data["colour"])],
+                          label=f"Light {k} Term")
+            out.append(term.outputs["RGB"])
+            continue
+        xyz = None
+        for j, (direction, draw_term) in enumerate(draws):
+            sample = script_node(b, "chebdiff_light", common + [
+                ("Centre", 0), ("Seed", LIGHT_SEED + DRAW_STRIDE * k + j),
+                ("BRDFDirection", direction.outputs["World"]),
+                ("BRDFDensity", draw_term.outputs["Density"]), ("Pairs", float(pairs)), ("OpenSkyIn", open_sky[j])],
+                label=f"Light {k} Sample {j}")
+            open_sky[j] = sample.outputs["OpenSky"]
+            term = s.term(sample.outputs["Light"], sample.outputs["Coordinate"], sample.outputs["PdfCoordinate"],
+                          weighting=[("Mis", 1), ("LightDensity", sample.outputs["LightDensity"]),
+                                     ("Radiance", sample.outputs["Radiance"]),
+                                     ("Addition", draw_term.outputs["Lookup"]),
+                                     ("AdditionWeight", sample.outputs["HitWeight"]), ("Partial", xyz),
+                                     ("Colour", data["colour"])],
+                          label=f"Light {k} Term {j}")
+            xyz = term.outputs["XYZ"]
+        out.append(term.outputs["RGB"])
+    world = tables.get("world")
+    if world is not None:
+        total = None
+        for j, (direction, draw_term) in enumerate(draws):
+            radiance = b.node("ShaderNodeTexEnvironment", [(0, direction.outputs["World"])], image=world,
+                              interpolation="Linear", projection="EQUIRECTANGULAR",
+                              name=f"World Radiance {j}").outputs["Color"]
+            node = script_node(b, "chebdiff_world", [
+                ("World", direction.outputs["World"]), ("Lookup", draw_term.outputs["Lookup"]),
+                ("Density", draw_term.outputs["Density"]), ("OpenSky", open_sky[j]), ("Pairs", float(pairs)),
+                ("Radiance", radiance), ("Partial", total)] + s.colour, label=f"World {j}")
+            total = node.outputs["RGBSum"]
+        out.append(node.outputs["RGB"])
+    return out
+
