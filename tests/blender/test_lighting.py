@@ -341,7 +341,8 @@ def test_world_lights_the_skin(world, osl, empty_scene, bpy_module, tables, tmp_
     error, ratio = luminance_error(pixels, expected, hit)
     weights = rec709_luminance()
     per_pixel = np.abs(pixels[hit] @ weights / (expected[hit] @ weights) - 1)
-    print(f"{world} world/{'osl' if osl else 'nodes'}: p95 |ΔY| {error:.2%} of p99.5, worst pixel {per_pixel.max():.2%}, total ratio {ratio:.4f}")
+    print(f"{world} world/{'osl' if osl else 'nodes'}: p95 |ΔY| {error:.2%} of p99.5, "
+          f"worst pixel {per_pixel.max():.2%}, total ratio {ratio:.4f}")
     if world == "uniform":
         assert per_pixel.max() <= 0.10
     else:

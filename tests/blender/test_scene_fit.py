@@ -293,7 +293,7 @@ def test_eevee_material_has_no_osl_and_no_viewport_shader_in_background(empty_sc
     assert bpy.ops.chebdiff.bake(material=material.name) == {'FINISHED'}
     trees = [material.node_tree] + list(bpy.data.node_groups)
     assert not [n for tree in trees for n in tree.nodes if n.bl_idname == "ShaderNodeScript"]
-    assert "chebdiff.osl" not in bpy.data.texts
+    assert not [text for text in bpy.data.texts if text.name.startswith("chebdiff")]
     viewport = ext.chebdiff_addon.viewport
     scene.chebdiff.viewport_preview = True
     assert bpy.app.background and not viewport.is_active() and viewport._state.shader is None
