@@ -7,17 +7,17 @@ Every group returns the same sockets:
 
 - ``Light``: ωi, a unit direction in the local frame (T, B, N), drawn over the light's
   shape with ``Jitter`` (white noise of the shading position, new at every render sample);
-  ``Light Density``: its solid-angle density; ``Radiance``: the light's L_e; ``Shadow``: the
-  world-space vector to that point of the light (a sun's: × 10⁶), the ray an OSL visibility
-  test casts;
+  ``Light Density``: its solid-angle density; ``Radiance``: the light's L_e;
 - ``Hit``: 1 when the BRDF's own draw (``BRDF Direction``, world space) meets the light;
-  ``Hit Density``: the light's density for that direction; ``Hit Shadow``: the vector to it;
+  ``Hit Density``: the light's density for that direction;
 - ``Irradiance``: E⊥ in W/m², what the light delivers facing it, for a light small enough
   to be evaluated at its centre (the lookup's factor C·(n·ωi) supplies the cosine).
 
 A sun is a cone of half-angle a (its angle's half), a point or spot light a sphere, the cone
 asin(r/d) toward its centre; an area light a rectangle, disk or ellipse. The diffraction group
-combines a light draw and a BRDF draw by multiple importance sampling.
+combines a light draw and a BRDF draw by multiple importance sampling. The groups serve the
+node path; ``shaders/osl/chebdiff_light.osl`` computes the same for Cycles with OSL, with the
+shadow rays that nodes cannot cast.
 
 Cycles conventions (checked against ``intern/cycles/scene/light.cpp``): a sun's radiance is
 S/(π sin²a); point and spot lights have intensity P/(4π) (without ``normalize``: P·r², or P/π
@@ -34,16 +34,13 @@ from . import nodes
 SUN_GROUP = "chebdiff Sun Light"
 SPHERE_GROUP = "chebdiff Sphere Light"
 AREA_GROUP = "chebdiff Area Light"
-VERSION = 5
-#: Distance of a sun's shadow-ray target.
-SUN_DISTANCE = 1.0e6
+VERSION = 6
 
 _FRAME = [("Tangent", "NodeSocketVector"), ("Bitangent", "NodeSocketVector"), ("Normal", "NodeSocketVector"),
           ("Position", "NodeSocketVector")]
 #: What every light group returns (see :func:`area_group` and :func:`_cone_outputs`).
 _OUTPUTS = [("Light", "NodeSocketVector"), ("Light Density", "NodeSocketFloat"), ("Radiance", "NodeSocketFloat"),
-            ("Shadow", "NodeSocketVector"), ("Hit", "NodeSocketFloat"), ("Hit Density", "NodeSocketFloat"),
-            ("Hit Shadow", "NodeSocketVector"), ("Irradiance", "NodeSocketFloat")]
+            ("Hit", "NodeSocketFloat"), ("Hit Density", "NodeSocketFloat"), ("Irradiance", "NodeSocketFloat")]
 
 
 def _axis(b, rotation, axis):
@@ -59,7 +56,7 @@ def _perpendiculars(b, d):
     return p, b.vmath("CROSS_PRODUCT", d, p)
 
 
-def _cone_outputs(b, group, gout, frame, axis, half_angle, radiance, distance, jitter, brdf):
+def _cone_outputs(b, group, gout, frame, axis, half_angle, radiance, jitter, brdf):
     """Link a cone light's outputs (``precompute.light_sources.ConeLight``).
 
     Light: a direction drawn uniformly over the cone (ξ from ``Jitter``), density 1/(2π(1 − cos a));
@@ -84,10 +81,8 @@ def _cone_outputs(b, group, gout, frame, axis, half_angle, radiance, distance, j
     group.links.new(b.local(drawn, t, bt, n), gout.inputs["Light"])
     group.links.new(density, gout.inputs["Light Density"])
     group.links.new(radiance, gout.inputs["Radiance"])
-    group.links.new(b.vmath("SCALE", drawn, scale=distance), gout.inputs["Shadow"])
     group.links.new(hit, gout.inputs["Hit"])
     group.links.new(b.math("MULTIPLY", density, hit), gout.inputs["Hit Density"])
-    group.links.new(b.vmath("SCALE", brdf, scale=distance), gout.inputs["Hit Shadow"])
     group.links.new(b.math("MULTIPLY", radiance, b.math("MULTIPLY", one_minus_cos, 2.0 * math.pi)),
                     gout.inputs["Irradiance"])
     b.finish(gout)
@@ -108,7 +103,7 @@ def sun_group():
     half = b.math("MAXIMUM", b.math("MULTIPLY", b.math("MINIMUM", angle, 3.0), 0.5), 1e-6)
     sin_half = b.math("SINE", half)
     radiance = b.math("DIVIDE", power, b.math("MULTIPLY", b.math("MULTIPLY", sin_half, sin_half), math.pi))
-    _cone_outputs(b, group, gout, (t, bt, n), axis, half, radiance, SUN_DISTANCE, jitter, brdf)
+    _cone_outputs(b, group, gout, (t, bt, n), axis, half, radiance, jitter, brdf)
     return group
 
 
@@ -154,7 +149,7 @@ def sphere_group():
     smooth = b.math("MULTIPLY", b.math("MULTIPLY", ramp, ramp), b.math("MULTIPLY_ADD", ramp, -2.0, 3.0))
     irradiance = b.math("MULTIPLY", irradiance, b.select(is_spot, smooth, 1.0))
     radiance = b.math("DIVIDE", irradiance, cone)
-    _cone_outputs(b, group, gout, (t, bt, n), axis, half, radiance, distance, jitter, brdf)
+    _cone_outputs(b, group, gout, (t, bt, n), axis, half, radiance, jitter, brdf)
     return group
 
 
@@ -163,9 +158,8 @@ def area_group():
 
     A point drawn uniformly on the light (``Jitter``; a disk or ellipse through the concentric
     map): Light (ωi, local), Light Density (its solid-angle density d²/(A cos θl), 0 if the
-    light faces away) and Shadow (the vector to it). The BRDF's draw (``BRDF Direction``,
-    world): Hit (1 if it meets the light's front), Hit Density (the light's density there) and
-    Hit Shadow. Radiance: L_e = P/(π A) (without ``normalize``: P/π).
+    light faces away). The BRDF's draw (``BRDF Direction``, world): Hit (1 if it meets the
+    light's front) and Hit Density (the light's density there). Radiance: L_e = P/(π A) (without ``normalize``: P/π).
     """
     group, current = nodes.versioned_group(
         AREA_GROUP, VERSION,
@@ -230,10 +224,8 @@ def area_group():
     group.links.new(b.local(d, t, bt, n), gout.inputs["Light"])
     group.links.new(light_density, gout.inputs["Light Density"])
     group.links.new(radiance, gout.inputs["Radiance"])
-    group.links.new(to_light, gout.inputs["Shadow"])
     group.links.new(hit, gout.inputs["Hit"])
     group.links.new(hit_density, gout.inputs["Hit Density"])
-    group.links.new(b.vmath("SUBTRACT", hit_point, position), gout.inputs["Hit Shadow"])
     # A small light seen at its centre: E⊥ = L_e A cos θl / d², 0 when it faces away.
     group.links.new(b.math("MULTIPLY", b.math("DIVIDE", radiance, b.math("MAXIMUM", light_density, 1e-30)),
                            b.math("GREATER_THAN", light_density, 0.0)), gout.inputs["Irradiance"])
