@@ -28,7 +28,6 @@ the group keep every node, link and value of their own.
 from __future__ import annotations
 
 import json
-import math
 
 import bpy
 
@@ -176,24 +175,8 @@ def _light_group(term: _Term, k: int, obj, data: dict, jitter, brdf, name: str):
     """The light's group node (:mod:`.light_samples`) for one draw."""
     b = term.b
     common = [("Tangent", term.t), ("Bitangent", term.bt), ("Normal", term.n), ("Position", term.position)]
-    light = obj.data
-    if light.type == "SUN":
-        inputs = [("Rotation", data["rotation"]), ("Power", data["power"]), ("Angle", data["angle"])]
-        group = light_samples.sun_group()
-    elif light.type in ("POINT", "SPOT"):
-        spot = light.type == "SPOT"
-        inputs = [("Location", data["location"]), ("Rotation", data["rotation"]), ("Scale", data["scale"]),
-                  ("Power", data["power"]), ("Radius", data["radius"]), ("Normalize", data["normalize"]),
-                  ("Is Spot", 1.0 if spot else 0.0), ("Spot Size", data["spot_size"] if spot else math.pi),
-                  ("Spot Blend", data["spot_blend"] if spot else 0.0)]
-        group = light_samples.sphere_group()
-    else:
-        ellipse = light.shape in ("DISK", "ELLIPSE")
-        size_y = data["size_y"] if light.shape in ("RECTANGLE", "ELLIPSE") else data["size"]
-        inputs = [("Location", data["location"]), ("Rotation", data["rotation"]), ("Scale", data["scale"]),
-                  ("Power", data["power"]), ("Size X", data["size"]), ("Size Y", size_y),
-                  ("Normalize", data["normalize"]), ("Is Ellipse", 1.0 if ellipse else 0.0)]
-        group = light_samples.area_group()
+    inputs = light_samples.shape_inputs(obj, data)
+    group = light_samples.light_group(obj.data)
     return b.group(group, common + inputs + [("Jitter", jitter), ("BRDF Direction", brdf)], name=name)
 
 

@@ -43,6 +43,32 @@ _OUTPUTS = [("Light", "NodeSocketVector"), ("Light Density", "NodeSocketFloat"),
             ("Hit", "NodeSocketFloat"), ("Hit Density", "NodeSocketFloat"), ("Irradiance", "NodeSocketFloat")]
 
 
+def light_group(light):
+    """The group for a light datablock of this type (:func:`sun_group`, :func:`sphere_group`, :func:`area_group`)."""
+    if light.type == "SUN":
+        return sun_group()
+    return sphere_group() if light.type in ("POINT", "SPOT") else area_group()
+
+
+def shape_inputs(obj, data: dict) -> list:
+    """(input name, socket or value) of ``obj``'s light group beyond the frame, the jitter and the BRDF
+    direction, from the light's driven data (:func:`.lights.light_nodes`). The OSL light script
+    takes the same values under the same names without spaces."""
+    light = obj.data
+    if light.type == "SUN":
+        return [("Rotation", data["rotation"]), ("Power", data["power"]), ("Angle", data["angle"])]
+    transform = [("Location", data["location"]), ("Rotation", data["rotation"]), ("Scale", data["scale"]),
+                 ("Power", data["power"]), ("Normalize", data["normalize"])]
+    if light.type in ("POINT", "SPOT"):
+        spot = light.type == "SPOT"
+        return transform + [("Radius", data["radius"]), ("Is Spot", 1.0 if spot else 0.0),
+                            ("Spot Size", data["spot_size"] if spot else math.pi),
+                            ("Spot Blend", data["spot_blend"] if spot else 0.0)]
+    size_y = data["size_y"] if light.shape in ("RECTANGLE", "ELLIPSE") else data["size"]
+    return transform + [("Size X", data["size"]), ("Size Y", size_y),
+                        ("Is Ellipse", 1.0 if light.shape in ("DISK", "ELLIPSE") else 0.0)]
+
+
 def _axis(b, rotation, axis):
     """The light's local ``axis`` in world space, from its XYZ Euler rotation."""
     return b.node("ShaderNodeVectorRotate", [(0, axis), ("Rotation", rotation)], rotation_type="EULER_XYZ").outputs[0]

@@ -23,6 +23,7 @@ inlined), so a saved file renders on a Blender without chebdiff.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import sys
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import bpy
 
-from . import colour, lights, nodes
+from . import colour, light_samples, lights, nodes
 
 SHADER_DIR = Path(__file__).resolve().parents[1] / "shaders" / "osl"
 HEADER = "chebdiff.h"
@@ -39,6 +40,8 @@ HEADER = "chebdiff.h"
 DRAW_SEED, LIGHT_SEED, DRAW_STRIDE = 100.0, 1000.0, 10.0
 #: Tables one series script sums (more tables chain more of them).
 SERIES_TABLES = 8
+#: The light script's Type for each light type.
+LIGHT_TYPE_CODES = {"SUN": 0, "POINT": 1, "SPOT": 1, "AREA": 2}
 
 
 def ensure_osl_path() -> None:
@@ -51,6 +54,7 @@ def ensure_osl_path() -> None:
             sys.path.append(str(candidate))
 
 
+@functools.cache
 def shader_source(name: str) -> str:
     """``shaders/osl/<name>.osl`` with the shared header inlined where it is included."""
     header = (SHADER_DIR / HEADER).read_text(encoding="utf-8")
@@ -62,6 +66,7 @@ def shader_names() -> list[str]:
     return sorted(path.stem for path in SHADER_DIR.glob("*.osl"))
 
 
+@functools.cache
 def digest() -> str:
     """Which shaders a group was built with (an updated add-on rebuilds its groups)."""
     sha = hashlib.sha256()
@@ -111,8 +116,8 @@ def script_node(b: nodes.Builder, name: str, inputs=(), label: str | None = None
 class _Builder:
     """What every script of one group shares: the frame, the grid, the colour conversion."""
 
-    def __init__(self, b: nodes.Builder, gin, tables: dict, pairs: int):
-        self.b, self.gin, self.tables, self.pairs = b, gin, tables, pairs
+    def __init__(self, b: nodes.Builder, gin, tables: dict):
+        self.b, self.gin, self.tables = b, gin, tables
         meta = self.meta = tables["meta"]
         geometry = b.node("ShaderNodeNewGeometry")
         frame = script_node(b, "chebdiff_frame", [
@@ -180,20 +185,10 @@ class _Builder:
 
 
 def _light_inputs(obj, data: dict) -> list:
-    """The light script's inputs for this light's type, from its driven data (:func:`.lights.light_nodes`)."""
-    light = obj.data
-    if light.type == "SUN":
-        return [("Type", 0), ("Rotation", data["rotation"]), ("Power", data["power"]), ("Angle", data["angle"])]
-    transform = [("Location", data["location"]), ("Rotation", data["rotation"]), ("Scale", data["scale"]),
-                 ("Power", data["power"]), ("Normalize", data["normalize"])]
-    if light.type in ("POINT", "SPOT"):
-        spot = light.type == "SPOT"
-        return [("Type", 1), *transform, ("Radius", data["radius"]), ("IsSpot", 1.0 if spot else 0.0),
-                ("SpotSize", data["spot_size"] if spot else 3.141592653589793),
-                ("SpotBlend", data["spot_blend"] if spot else 0.0)]
-    size_y = data["size_y"] if light.shape in ("RECTANGLE", "ELLIPSE") else data["size"]
-    return [("Type", 2), *transform, ("SizeX", data["size"]), ("SizeY", size_y),
-            ("IsEllipse", 1.0 if light.shape in ("DISK", "ELLIPSE") else 0.0)]
+    """The light script's inputs: its Type and the node path's light-group inputs
+    (:func:`.light_samples.shape_inputs`)."""
+    return [("Type", LIGHT_TYPE_CODES[obj.data.type])] + [
+        (name.replace(" ", ""), value) for name, value in light_samples.shape_inputs(obj, data)]
 
 
 def terms(b: nodes.Builder, gin, tables: dict, light_layouts: list, pairs: int) -> list:
@@ -201,7 +196,7 @@ def terms(b: nodes.Builder, gin, tables: dict, light_layouts: list, pairs: int) 
 
     ``pairs``: the BRDF draws per render sample (:func:`.diffraction_group.pairs_needed`).
     """
-    s = _Builder(b, gin, tables, pairs)
+    s = _Builder(b, gin, tables)
     draws = [s.draw(j) for j in range(pairs)]
     open_sky = [1.0] * pairs
     out = []

@@ -95,6 +95,18 @@ float chebdiff_cell_coordinate(float x, int n, float exponent, float extent)
     return (cell + 0.5) / (2 * n);
 }
 
+/* Where direction ωi is read, (u, v) = −(ωi + ωv): the tables' texture coordinate and the
+ * centre of the BRDF density's texel. */
+void chebdiff_lookup_coordinates(vector light, vector view, int n, float exponent, float extent,
+                                 output vector coordinate, output vector pdf_coordinate)
+{
+    vector h = -(light + view);
+    coordinate = vector(chebdiff_texture_coordinate(h[0], n, exponent, extent),
+                        chebdiff_texture_coordinate(h[1], n, exponent, extent), 0.0);
+    pdf_coordinate = vector(chebdiff_cell_coordinate(h[0], n, exponent, extent),
+                            chebdiff_cell_coordinate(h[1], n, exponent, extent), 0.0);
+}
+
 /* u_i = E·sign(i − N)·(|i − N|/N)^p, the grid's sample i (a cell's lower edge). */
 float chebdiff_grid_sample(float index, int n, float exponent, float extent)
 {
