@@ -6,10 +6,10 @@ all of them, so it is applied to a stack of spectra as two banded real matrix pr
 (complex64): the error against the float64 reference stays near 1e-6 of the local value
 (tested), well inside the tables' float32 storage. The spectral sum runs in float64.
 
-Wavelengths are shared out to one thread per core: FFTs, BLAS and NumPy's loops release the
-GIL, so every kernel runs on all cores without splitting any single FFT. Each thread keeps
-its arrays from stack to stack (fresh ones page-fault on first touch) and folds a batch of
-wavelengths into the spectral sum with one matrix product. The κ stack shrinks so that the
+The work (a group of wavelengths on a stack of κ) is shared out to one thread per core: FFTs,
+BLAS and NumPy's loops release the GIL, so every kernel runs on all cores without splitting
+any single FFT. Each thread keeps its arrays from item to item (fresh ones page-fault on first
+touch) and folds its group of wavelengths into the spectral sum with one matrix product. The κ stack shrinks so that the
 threads' working sets stay under ``memory_budget_bytes``, which bounds memory for fields of
 any size (a 4096² field streams one κ at a time).
 
@@ -42,12 +42,12 @@ DEFAULT_MEMORY_BUDGET_BYTES = 512 * 2**20
 STACK_CACHE_BYTES = 8 * 2**20
 #: Rows of S squared at once in the window's second stage, while they are in cache.
 SQUARE_ROWS = 32
-#: Wavelengths a thread sums in float32 (one matrix product) before adding them to the float64
-#: total: each pass over the total (memory-bound) serves this many, and a batch of samples still
-#: fits the cache; ≤ 8 float32 roundings.
-WAVELENGTH_BATCH = 8
-#: Columns of one float32 partial sum: it stays in cache until it is added to the total.
-SUM_CHUNK = 2**15
+#: Wavelengths whose |S|² one work item keeps for its κ stack before adding their weighted sum
+#: to the total: each pass over the total (float64, memory-bound) serves this many.
+WAVELENGTH_GROUP = 16
+#: Columns of one partial sum: the group's samples widened to float64 and their weighted sum
+#: stay in cache until the sum is added to the total.
+SUM_CHUNK = 2**13
 
 
 class BakeCancelled(Exception):
@@ -343,9 +343,9 @@ class SpectrumGrid:
         tx, ty = tiling.size_px
         gv, gu = len(v_grid), len(u_grid)
         # Per κ and thread: the phasors (FFT'd in place) and the window's first stage, which the
-        # cache should hold, and a batch of wavelengths' |S|² samples.
+        # cache should hold, and a wavelength group's |S|² samples.
         per_kappa_transform = 8 * tx * ty + 8 * ty * gu
-        per_kappa = per_kappa_transform + 4 * WAVELENGTH_BATCH * gv * gu
+        per_kappa = per_kappa_transform + 4 * WAVELENGTH_GROUP * gv * gu
         stack = max(1, min(memory_budget_bytes // (max(1, threads) * per_kappa),
                            STACK_CACHE_BYTES // per_kappa_transform))
         return cls(phasor_scale(np.asarray(heights_um).T), phasor_offset(tx, ty), float(pixel_size_um),
@@ -400,15 +400,11 @@ def grid_spectrum_sq(heights_um, pixel_size_um, u_grid, v_grid, wavelength_um, k
     return out
 
 
-def wavelength_batches(count: int, threads: int, largest: int = WAVELENGTH_BATCH) -> list[range]:
-    """Consecutive batches of at most ``largest`` wavelengths, shrinking towards the end so that
-    the threads, taking them in turn, finish within about one wavelength of each other."""
-    batches, lo = [], 0
-    while lo < count:
-        size = max(1, min(largest, (count - lo) // (2 * threads)))
-        batches.append(range(lo, lo + size))
-        lo += size
-    return batches
+def wavelength_groups(count: int, largest: int = WAVELENGTH_GROUP) -> list[range]:
+    """``count`` wavelengths in consecutive groups of at most ``largest``, as even as possible."""
+    groups = -(-count // largest)
+    edges = [round(i * count / groups) for i in range(groups + 1)]
+    return [range(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
 
 
 def spectral_sum(
@@ -423,62 +419,66 @@ def spectral_sum(
 ) -> np.ndarray:
     """Σ_λ weights[λ, c] · |S(u, v, κ = w/λ)|² on the grid: (C, len(w), len(v), len(u)), float64.
 
-    ``threads`` threads take batches of wavelengths; ``progress(fraction, message)`` runs on the
-    calling thread as batches finish, in wavelength order; ``cancelled()`` is polled (from the
-    threads) between FFT stacks and raises :class:`BakeCancelled` when true.
+    The work is shared out as items of one wavelength group (:func:`wavelength_groups`) and one
+    κ stack, which ``threads`` threads take in turn: each item keeps its group's |S|² for its
+    stack and adds their weighted sum (in float64) to the total once, so the total is read and
+    written once per group, not once per wavelength. The costliest items (short wavelengths,
+    whose windows read the most bins) come first, the cheapest last, so the threads finish
+    together. ``progress(fraction, message)`` runs on the calling thread as items finish, in
+    order; ``cancelled()`` is polled (from the threads) between FFT stacks and raises
+    :class:`BakeCancelled` when true.
     """
     w_samples = np.asarray(w_samples, dtype=np.float64)
     weights = np.asarray(weights, dtype=np.float64)
     n_w, (gv, gu) = len(w_samples), grid.shape
-    total = np.zeros((weights.shape[1], n_w, gv, gu))
+    # Not np.zeros: its calloc'd memory gets no transparent huge pages, and faulting in 4 KiB
+    # pages costs several passes over the array.
+    total = np.empty((weights.shape[1], n_w, gv, gu))
+    total.fill(0.0)
     threads = max(1, min(threads, len(wavelengths_um)))
-    batches = wavelength_batches(len(wavelengths_um), threads)
     fft_workers = max(1, default_workers() // threads)
+    stacks = [slice(lo, min(lo + grid.stack, n_w)) for lo in range(0, n_w, grid.stack)]
+    items = [(group, ks) for group in wavelength_groups(len(wavelengths_um)) for ks in stacks]
+    # One lock per κ stack: items of different stacks add to different parts of the total.
+    locks = {ks.start: threading.Lock() for ks in stacks}
     local = threading.local()
-    lock = threading.Lock()
 
-    def run(batch: range) -> FlopCount:
+    def run(group: range, ks: slice) -> FlopCount:
         if not hasattr(local, "workspace"):
             local.workspace = Workspace()
         workspace, done = local.workspace, FlopCount()
-        lams = [float(wavelengths_um[i]) for i in batch]
-        windows = [grid.window(lam) for lam in lams]
-        batch_weights = weights[batch.start : batch.stop].T.astype(np.float32)
-        # κ stack by κ stack, all the batch's wavelengths, then their weighted sum while the
-        # samples are still in cache: one float32 matrix product per stack, added to the float64
-        # total column chunk by column chunk.
-        for lo in range(0, n_w, grid.stack):
-            ks = slice(lo, min(lo + grid.stack, n_w))
-            samples = workspace.array("samples", (len(batch), ks.stop - ks.start, gv, gu), np.float32)
-            for b, (lam, window) in enumerate(zip(lams, windows, strict=True)):
-                if cancelled is not None and cancelled():
-                    raise BakeCancelled()
-                grid.spectrum_sq(window, w_samples[ks] / lam, samples[b], workspace, done, fft_workers)
-            flat, into = samples.reshape(len(batch), -1), total[:, ks].reshape(len(batch_weights), -1)
-            for c0 in range(0, flat.shape[1], SUM_CHUNK):
-                cols = slice(c0, min(c0 + SUM_CHUNK, flat.shape[1]))
-                shape = (len(batch_weights), cols.stop - cols.start)
-                part = workspace.array("part", shape, np.float32)
-                np.matmul(batch_weights, flat[:, cols], out=part)
-                # Widened first: a float64 += float32 add casts through small buffers at a third of the speed.
-                wide = workspace.array("part", shape, np.float64)
-                np.copyto(wide, part)
-                with lock:
-                    into[:, cols] += wide
+        samples = workspace.array("samples", (len(group), ks.stop - ks.start, gv, gu), np.float32)
+        for b, i in enumerate(group):
+            if cancelled is not None and cancelled():
+                raise BakeCancelled()
+            lam = float(wavelengths_um[i])
+            grid.spectrum_sq(windows[i], w_samples[ks] / lam, samples[b], workspace, done, fft_workers)
+        # The group's weighted sum, column chunk by column chunk while the chunk is in cache.
+        group_weights = weights[group.start : group.stop].T
+        flat, into = samples.reshape(len(group), -1), total[:, ks].reshape(len(group_weights), -1)
+        for c0 in range(0, flat.shape[1], SUM_CHUNK):
+            cols = slice(c0, min(c0 + SUM_CHUNK, flat.shape[1]))
+            wide = workspace.array("wide", (len(group), cols.stop - cols.start), np.float64)
+            np.copyto(wide, flat[:, cols])
+            part = workspace.array("part", (len(group_weights), cols.stop - cols.start), np.float64)
+            np.matmul(group_weights, wide, out=part)
+            with locks[ks.start]:
+                into[:, cols] += part
         return done
 
     with ThreadPoolExecutor(threads, thread_name_prefix="chebdiff-bake") as pool:
-        futures = [pool.submit(run, batch) for batch in batches]
+        windows = list(pool.map(grid.window, (float(lam) for lam in wavelengths_um)))
+        futures = [pool.submit(run, group, ks) for group, ks in items]
         try:
-            for batch, future in zip(batches, futures, strict=True):
+            for n, ((group, _), future) in enumerate(zip(items, futures, strict=True), start=1):
                 done = future.result()
-                if cancelled is not None and cancelled():  # batches that finished meanwhile report nothing
+                if cancelled is not None and cancelled():  # items that finished meanwhile report nothing
                     raise BakeCancelled()
                 if counts is not None:
                     counts.add(done)
                 if progress is not None:
-                    nm = wavelengths_um[batch.stop - 1] * 1e3
-                    progress(batch.stop / len(wavelengths_um), f"wavelength {nm:.0f} nm")
+                    nm = wavelengths_um[[group.start, group.stop - 1]] * 1e3
+                    progress(n / len(items), f"wavelengths {nm[0]:.0f}–{nm[1]:.0f} nm")
         except BaseException:
             for future in futures:
                 future.cancel()
