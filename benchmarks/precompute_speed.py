@@ -7,7 +7,9 @@ Prints, for this machine (core count shown):
   (target ≤ 15 s wall, ≤ 2 GB peak): wall time, the floor implied by its FFT, phasor and
   window counts at this machine's throughputs, their ratio and the peak memory. The
   throughputs are measured on the bake's own kernels and shapes, run by as many threads at
-  once as the bake runs, so the floor is what the counted work costs on all cores;
+  once as the bake runs, so the floor is what the counted work costs on all cores. The rates
+  are measured before and after each bake and the better of the two taken, so each bake is set
+  against the machine as it was then; of three bakes the median ratio is shown;
 - Method BR for 10 000 direction pairs on a 100 × 100 field (target ≤ 10 s);
 - with ``--large``: a 4096 × 4096 field into 101 × 101 tables, max-L 4 (wall, floor, peak).
 Each measurement runs in a fresh subprocess so peak memory (ru_maxrss) is its own (the field
@@ -160,7 +162,7 @@ def _in_subprocess(*args: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def report_bake(case: str, targets: str) -> None:
+def report_bake(case: str, targets: str, repeat: int) -> None:
     import tempfile
 
     from precompute.gridspectrum import FlopCount
@@ -169,17 +171,28 @@ def report_bake(case: str, targets: str) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = str(Path(tmp) / "field.npy")
         _in_subprocess("field", str(size), path)
-        # Throughputs before and after the bake, the best of each: the floor is never flattered by a busy machine.
-        before = _in_subprocess("throughputs", case, path)
-        bake = _in_subprocess("bake", case, path)
-        after = _in_subprocess("throughputs", case, path)
-    rates = {key: max(before[key], after[key]) for key in before}
-    counts = FlopCount(bake["ffts"], bake["fft_points"], bake["window_macs"], bake["phasors"])
-    floor = counts.floor_seconds(rates["fft_points_per_s"], rates["window_macs_per_s"], rates["phasor_per_s"])
+        # Kernel rates measured before and after every bake (the best of the two each): on a shared
+        # machine the rates drift by 1.5× over a minute, so each bake is set against its own.
+        measured = [_in_subprocess("throughputs", case, path)]
+        bakes = []
+        for _ in range(repeat):
+            bakes.append(_in_subprocess("bake", case, path))
+            measured.append(_in_subprocess("throughputs", case, path))
+    runs = []
+    for bake, before, after in zip(bakes, measured, measured[1:], strict=False):
+        rates = {key: max(before[key], after[key]) for key in before}
+        counts = FlopCount(bake["ffts"], bake["fft_points"], bake["window_macs"], bake["phasors"])
+        floor = counts.floor_seconds(rates["fft_points_per_s"], rates["window_macs_per_s"], rates["phasor_per_s"])
+        runs.append((bake["seconds"] / floor, bake, rates, floor))
+    ratio, bake, rates, floor = sorted(runs, key=lambda run: run[0])[len(runs) // 2]  # the median run
+    peak_mb = max(b["peak_mb"] for b in bakes)
     print(f"Method M bake, {size}² field → {resolution}² tables, max-L {max_L}, 81 wavelengths, "
-          f"{bake['threads']} threads")
-    print(f"  wall {bake['seconds']:.1f} s, floor {floor:.1f} s, measured/floor = {bake['seconds'] / floor:.2f}, "
-          f"peak {bake['peak_mb']:.0f} MB{targets}")
+          f"{bake['threads']} threads; the median of {repeat} bakes, each against its own kernel rates")
+    print(f"  wall {bake['seconds']:.2f} s, floor {floor:.2f} s, measured/floor = {ratio:.2f}, "
+          f"peak {peak_mb:.0f} MB{targets}")
+    if repeat > 1:
+        print("  all bakes (wall / floor): " + ", ".join(f"{b['seconds']:.2f} / {f:.2f} s = {r:.2f}"
+                                                          for r, b, _, f in runs))
     print(f"  {bake['nodes']} Chebyshev nodes + 2 checks → {bake['ffts']} FFTs of {size}², "
           f"{bake['window_macs'] / 1e9:.1f} G window multiply-adds")
     print(f"  floor = FFT {bake['fft_points'] / rates['fft_points_per_s']:.2f} s "
@@ -191,11 +204,11 @@ def report_bake(case: str, targets: str) -> None:
 
 def main() -> None:
     print(f"machine: {os.cpu_count()} cores")
-    report_bake("512", " (targets: wall ≤ 15 s, peak ≤ 2048 MB, measured/floor ≤ 1.3)")
+    report_bake("512", " (targets: wall ≤ 15 s, peak ≤ 2048 MB, measured/floor ≤ 1.3)", repeat=3)
     ref = _in_subprocess("reference")
     print(f"Method BR, 10 000 pairs on a 100² field: {ref['seconds']:.1f} s (target ≤ 10 s)")
     if "--large" in sys.argv:
-        report_bake("4096", "")
+        report_bake("4096", "", repeat=1)
 
 
 if __name__ == "__main__":

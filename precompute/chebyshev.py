@@ -200,9 +200,9 @@ def bake_chebyshev(
         transform = np.vstack([dct, np.polynomial.chebyshev.chebvander(CHECK_X, nodes - 1) @ dct])
         both = coefficients_from_nodes(samples[:, :nodes], axis=1, transform=transform)
         coeffs, check = both[:, :nodes], both[:, nodes:]  # (3, K, G, G), (3, checks, G, G)
-        peak = max(float(samples[1].max()), 1e-300)
         # Each channel against its own peak: a violet line has Z ≫ Y.
         channel_peaks = np.maximum(samples.reshape(3, -1).max(axis=1), 1e-300)
+        peak = float(channel_peaks[1])
         misfit = np.abs(check - samples[:, nodes:]).max(axis=(1, 2, 3))
         error = float((misfit / channel_peaks).max())
         attempts.append((nodes, error))

@@ -202,7 +202,10 @@ def band_matrix_blocks(band: BandWeights, max_group: int = 32,
     DFT range) are skipped.
     """
     blocks = []
-    starts, width = band.start.tolist(), band.width  # Python ints: the grouping loop is scalar
+    # Python ints and bools: the grouping loop is scalar, and NumPy calls on a few elements cost more.
+    starts, width = band.start.tolist(), band.width
+    live = band.weights.any(axis=1).tolist()
+    offsets = np.arange(width)
     count = len(starts)
     lo = 0
     while lo < count:
@@ -212,13 +215,10 @@ def band_matrix_blocks(band: BandWeights, max_group: int = 32,
             if span * (hi + 1 - lo) > max_waste * width * (hi + 1 - lo) + width * width:
                 break
             hi += 1
-        w = band.weights[lo:hi]
-        if w.any():
-            b_lo = int(band.start[lo:hi].min())
-            b_hi = int(band.start[lo:hi].max()) + band.width
+        if any(live[lo:hi]):
+            b_lo, b_hi = min(starts[lo:hi]), max(starts[lo:hi]) + width
             block = np.zeros((b_hi - b_lo, hi - lo))
-            rows = band.start[lo:hi, None] - b_lo + np.arange(band.width)[None, :]
-            np.put_along_axis(block.T, rows, w, axis=1)
+            block[band.start[lo:hi, None] - b_lo + offsets, np.arange(hi - lo)[:, None]] = band.weights[lo:hi]
             blocks.append((slice(lo, hi), slice(b_lo, b_hi), block))
         lo = hi
     return blocks

@@ -42,11 +42,11 @@ DEFAULT_MEMORY_BUDGET_BYTES = 512 * 2**20
 STACK_CACHE_BYTES = 8 * 2**20
 #: Rows of S squared at once in the window's second stage, while they are in cache.
 SQUARE_ROWS = 32
-#: Wavelengths whose |S|² one work item keeps for its κ stack before adding their weighted sum
-#: to the total: each pass over the total (float64, memory-bound) serves this many.
-WAVELENGTH_GROUP = 16
-#: Columns of one partial sum: the group's samples widened to float64 and their weighted sum
-#: stay in cache until the sum is added to the total.
+#: Wavelengths whose |S|² one work item keeps for its κ stack and sums in float32 (one matrix
+#: product, ≤ 8 roundings) before adding the sum to the float64 total: each pass over the total
+#: (memory-bound) serves this many.
+WAVELENGTH_GROUP = 8
+#: Columns of one partial sum: it stays in cache until it is added to the total.
 SUM_CHUNK = 2**13
 
 
@@ -421,7 +421,7 @@ def spectral_sum(
 
     The work is shared out as items of one wavelength group (:func:`wavelength_groups`) and one
     κ stack, which ``threads`` threads take in turn: each item keeps its group's |S|² for its
-    stack and adds their weighted sum (in float64) to the total once, so the total is read and
+    stack and adds their weighted sum to the float64 total once, so the total is read and
     written once per group, not once per wavelength. The costliest items (short wavelengths,
     whose windows read the most bins) come first, the cheapest last, so the threads finish
     together. ``progress(fraction, message)`` runs on the calling thread as items finish, in
@@ -430,10 +430,10 @@ def spectral_sum(
     """
     w_samples = np.asarray(w_samples, dtype=np.float64)
     weights = np.asarray(weights, dtype=np.float64)
-    n_w, (gv, gu) = len(w_samples), grid.shape
+    n_w, (gv, gu), channels = len(w_samples), grid.shape, weights.shape[1]
     # Not np.zeros: its calloc'd memory gets no transparent huge pages, and faulting in 4 KiB
     # pages costs several passes over the array.
-    total = np.empty((weights.shape[1], n_w, gv, gu))
+    total = np.empty((channels, n_w, gv, gu))
     total.fill(0.0)
     threads = max(1, min(threads, len(wavelengths_um)))
     fft_workers = max(1, default_workers() // threads)
@@ -452,22 +452,28 @@ def spectral_sum(
             if cancelled is not None and cancelled():
                 raise BakeCancelled()
             lam = float(wavelengths_um[i])
-            grid.spectrum_sq(windows[i], w_samples[ks] / lam, samples[b], workspace, done, fft_workers)
-        # The group's weighted sum, column chunk by column chunk while the chunk is in cache.
-        group_weights = weights[group.start : group.stop].T
-        flat, into = samples.reshape(len(group), -1), total[:, ks].reshape(len(group_weights), -1)
+            grid.spectrum_sq(windows[i].result(), w_samples[ks] / lam, samples[b], workspace, done, fft_workers)
+        # The group's weighted sum (one float32 matrix product), column chunk by column chunk, each
+        # widened and added to the float64 total while it is in cache.
+        group_weights = weights[group.start : group.stop].T.astype(np.float32)
+        flat, into = samples.reshape(len(group), -1), total[:, ks].reshape(channels, -1)
         for c0 in range(0, flat.shape[1], SUM_CHUNK):
             cols = slice(c0, min(c0 + SUM_CHUNK, flat.shape[1]))
-            wide = workspace.array("wide", (len(group), cols.stop - cols.start), np.float64)
-            np.copyto(wide, flat[:, cols])
-            part = workspace.array("part", (len(group_weights), cols.stop - cols.start), np.float64)
-            np.matmul(group_weights, wide, out=part)
+            part = workspace.array("part", (channels, cols.stop - cols.start), np.float32)
+            np.matmul(group_weights, flat[:, cols], out=part)
+            # Widened first: a float64 += float32 add casts through small buffers at a third of the speed.
+            wide = workspace.array("wide", part.shape, np.float64)
+            np.copyto(wide, part)
             with locks[ks.start]:
-                into[:, cols] += part
+                into[:, cols] += wide
         return done
 
-    with ThreadPoolExecutor(threads, thread_name_prefix="chebdiff-bake") as pool:
-        windows = list(pool.map(grid.window, (float(lam) for lam in wavelengths_um)))
+    # The windows are built, in wavelength order, by a thread of their own: building one is mostly
+    # Python (scalar loops, small arrays), which overlaps the items' FFTs and matrix products
+    # instead of holding them up.
+    with ThreadPoolExecutor(1, thread_name_prefix="chebdiff-windows") as builder, \
+            ThreadPoolExecutor(threads, thread_name_prefix="chebdiff-bake") as pool:
+        windows = [builder.submit(grid.window, float(lam)) for lam in wavelengths_um]
         futures = [pool.submit(run, group, ks) for group, ks in items]
         try:
             for n, ((group, _), future) in enumerate(zip(items, futures, strict=True), start=1):
@@ -480,7 +486,7 @@ def spectral_sum(
                     nm = wavelengths_um[[group.start, group.stop - 1]] * 1e3
                     progress(n / len(items), f"wavelengths {nm[0]:.0f}–{nm[1]:.0f} nm")
         except BaseException:
-            for future in futures:
+            for future in futures + windows:
                 future.cancel()
             raise
     return total

@@ -83,7 +83,11 @@ class Tables:
         scales = np.maximum(coefficients.max(axis=(1, 2, 3)), -coefficients.min(axis=(1, 2, 3)))
         scales[scales == 0] = 1.0
         images = np.empty(coefficients.shape, np.float32)
-        np.divide(coefficients, scales[:, None, None, None], out=images, casting="same_kind")
+        # Plane by plane: the bake's coefficients come channel-major, and one transposing pass over
+        # all of them runs at a quarter of this speed.
+        for table, scale in enumerate(scales):
+            for c in range(coefficients.shape[-1]):
+                np.divide(coefficients[table, ..., c], scale, out=images[table, ..., c], casting="same_kind")
         w_range = None if w_range is None else np.asarray(w_range, dtype=np.float32)
         return cls(method, images, scales, grid, domain, w_range, dict(meta or {}), units)
 

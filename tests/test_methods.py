@@ -17,7 +17,7 @@ from precompute.chebyshev import (
     node_count,
 )
 from precompute.geometry import normal_incidence_view_grid
-from precompute.gridspectrum import BakeCancelled, grid_spectrum_sq
+from precompute.gridspectrum import BakeCancelled, SpectrumGrid, grid_spectrum_sq, spectral_sum, wavelength_groups
 from precompute.heightfield import HeightFieldWarning
 from precompute.procedural import random_field
 from precompute.readers import load_heightfield
@@ -100,6 +100,30 @@ def test_grid_engine_matches_reference(sunbeam, half_count):
     for k, kappa in enumerate(kappas):
         ref = spectrum_sq(h, 0.1, g[i], g[j], np.full(40, kappa * 0.52), np.array([0.52]), 2.5)[:, 0]
         assert np.abs(s2[k, j, i] - ref).max() <= 1e-6 * ref.max()
+
+
+def test_wavelength_groups_cover_every_wavelength_once_in_even_groups():
+    for count in (1, 7, 8, 9, 81):
+        groups = wavelength_groups(count, 8)
+        assert [i for g in groups for i in g] == list(range(count))
+        assert max(map(len, groups)) <= 8 and max(map(len, groups)) - min(map(len, groups)) <= 1
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_spectral_sum_equals_the_weighted_sum_of_each_wavelength(sunbeam, threads):
+    """Items of wavelength groups × κ stacks, on several threads, add up to Σ_λ weights · |S|² of
+    each wavelength alone (float64), over more wavelengths than one group and more κ than one stack."""
+    g = TexelGrid(20).samples()
+    h = sunbeam.centred()
+    w = np.array([-1.9, -1.3, -0.8, -0.4, -0.05])
+    lams = np.linspace(0.40, 0.70, 19)
+    weights = np.random.default_rng(5).uniform(0.0, 1.0, (len(lams), 3))
+    grid = SpectrumGrid.prepare(h, 0.1, g, g, 2.5, memory_budget_bytes=1, threads=threads)  # one κ per stack
+    assert grid.stack == 1
+    total = spectral_sum(grid, w, lams, weights, threads=threads)
+    direct = sum(np.einsum("c,kvu->ckvu", weights[i], grid_spectrum_sq(h, 0.1, g, g, lam, w / lam, 2.5))
+                 for i, lam in enumerate(lams))
+    assert np.abs(total - direct).max() <= 1e-6 * direct.max()
 
 
 def test_tables_equal_reference_at_texel_centres(sunbeam):
