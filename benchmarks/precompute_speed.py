@@ -157,9 +157,26 @@ def measure_reference() -> dict:
     return {"seconds": time.perf_counter() - start}
 
 
+def _cpu_ticks() -> tuple[int, int] | None:
+    """(stolen, all) CPU ticks since boot from /proc/stat, where the system has it."""
+    try:
+        with open("/proc/stat") as stat:
+            ticks = [int(t) for t in stat.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return (ticks[7] if len(ticks) > 7 else 0), sum(ticks)
+
+
 def _in_subprocess(*args: str) -> dict:
+    """A measurement in a fresh process, with the share of CPU time the hypervisor took meanwhile
+    (``steal``): on a shared virtual machine a share above a few per cent makes a wall time mean little."""
+    before = _cpu_ticks()
     out = subprocess.run([sys.executable, __file__, "--measure", *args], capture_output=True, text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    after = _cpu_ticks()
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    if before is not None and after is not None and after[1] > before[1]:
+        result["steal"] = (after[0] - before[0]) / (after[1] - before[1])
+    return result
 
 
 def report_bake(case: str, targets: str, repeat: int) -> None:
@@ -193,6 +210,9 @@ def report_bake(case: str, targets: str, repeat: int) -> None:
     if repeat > 1:
         print("  all bakes (wall / floor): " + ", ".join(f"{b['seconds']:.2f} / {f:.2f} s = {r:.2f}"
                                                           for r, b, _, f in runs))
+    if "steal" in bake:
+        print("  CPU time taken by the hypervisor during the bakes: "
+              + ", ".join(f"{100 * b['steal']:.0f} %" for b in bakes))
     print(f"  {bake['nodes']} Chebyshev nodes + 2 checks → {bake['ffts']} FFTs of {size}², "
           f"{bake['window_macs'] / 1e9:.1f} G window multiply-adds")
     print(f"  floor = FFT {bake['fft_points'] / rates['fft_points_per_s']:.2f} s "
