@@ -9,9 +9,9 @@ all of them, so it is applied to a stack of spectra as two banded real matrix pr
 The work (a group of wavelengths on a stack of κ) is shared out to one thread per core: FFTs,
 BLAS and NumPy's loops release the GIL, so every kernel runs on all cores without splitting
 any single FFT. Each thread keeps its arrays from item to item (fresh ones page-fault on first
-touch) and folds its group of wavelengths into the spectral sum with one matrix product. The κ stack shrinks so that the
-threads' working sets stay under ``memory_budget_bytes``, which bounds memory for fields of
-any size (a 4096² field streams one κ at a time).
+touch) and folds its group of wavelengths into the spectral sum with one matrix product. The
+κ stack shrinks so that the threads' working sets stay under ``memory_budget_bytes``, which
+bounds memory for fields of any size (a 4096² field streams one κ at a time).
 
 In ensemble mode (:class:`coherence.Tiling`) |S|² is the mean over the tiles; each tile is
 a patch of its own, so the FFTs are of tile size.
@@ -46,7 +46,9 @@ SQUARE_ROWS = 32
 #: product, ≤ 8 roundings) before adding the sum to the float64 total: each pass over the total
 #: (memory-bound) serves this many.
 WAVELENGTH_GROUP = 8
-#: Columns of one partial sum: it stays in cache until it is added to the total.
+#: Columns of one partial sum: it stays in cache until it is added to the total, and the product
+#: is small enough for BLAS to run it on the calling thread (spread over BLAS's own threads, two
+#: bake threads' products took 1.7× as long).
 SUM_CHUNK = 2**13
 
 
