@@ -196,7 +196,7 @@ def report_bake(case: str, targets: str, repeat: int) -> None:
             bakes.append(_in_subprocess("bake", case, path))
             measured.append(_in_subprocess("throughputs", case, path))
     runs = []
-    for bake, before, after in zip(bakes, measured, measured[1:], strict=False):
+    for bake, before, after in zip(bakes, measured[:-1], measured[1:], strict=True):
         rates = {key: max(before[key], after[key]) for key in before}
         counts = FlopCount(bake["ffts"], bake["fft_points"], bake["window_macs"], bake["phasors"])
         floor = counts.floor_seconds(rates["fft_points_per_s"], rates["window_macs_per_s"], rates["phasor_per_s"])
