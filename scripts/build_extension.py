@@ -5,11 +5,15 @@
 
 The repository is staged into ``build/extension_src`` (the manifest's exclusions
 applied, so tests/, studies/, benchmarks/, scripts/, .venv/ ... stay out). With wheels (the default) the
-Python packages Blender does not bundle are downloaded once into ``build/wheels/<platform>``
-(``pip download --only-binary=:all: --no-deps --platform ... --python-version 3.11``,
-pinned to the versions installed in the running interpreter, so the zip ships what the
-tests ran against) and copied into the staged ``wheels/`` folder; the staged manifest gets
-the ``wheels`` and ``platforms`` lists. The committed manifest lists no wheels, so a plain
+Python packages Blender does not bundle are downloaded once into ``build/wheels/<platform>/py<X.Y>``
+for every Python a supported Blender runs (``PYTHON_VERSIONS``: 3.11 for Blender 4.2-5.0, 3.13 for
+5.1 and newer; ``pip download --only-binary=:all: --no-deps --platform ... --python-version X.Y``)
+and copied into the staged ``wheels/`` folder; the staged manifest gets the ``wheels`` and
+``platforms`` lists. Each wheel is pinned to the version installed in the running interpreter, so
+the zip ships what the tests ran against; where that release has no wheel for a Python (SciPy 1.18
+dropped 3.11) that Python gets the newest release that has one, and a pure-Python wheel is the
+one chosen for the oldest Python. Blender installs only the wheels
+whose tags match its own Python and platform. The committed manifest lists no wheels, so a plain
 ``blender_ext.py build`` of the tree works too (for Blenders that have the packages).
 
 ``build_extension(out_dir, wheels=True, split_platforms=False) -> list[Path]`` is the
@@ -33,7 +37,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 MANIFEST = "blender_manifest.toml"
 WHEELS_MARKER = "# CHEBDIFF_WHEELS"
-PYTHON_VERSION = "3.11"  # Blender 4.2 ... 5.x bundle Python 3.11
+#: The Pythons of the supported Blenders: 4.2 LTS to 5.0 bundle 3.11, 5.1 and newer 3.13.
+PYTHON_VERSIONS = ("3.11", "3.13")
 
 #: Distributions the add-on imports at run time that Blender does not bundle.
 #: colour-science imports typing_extensions at import time and declares imageio (which
@@ -70,40 +75,60 @@ def blender_ext_path() -> Path:
     return found[-1]
 
 
-def _pinned(dist: str) -> str:
+def _installed_version(dist: str) -> str | None:
     try:
-        return f"{dist}=={importlib.metadata.version(dist)}"
+        return importlib.metadata.version(dist)
     except importlib.metadata.PackageNotFoundError:
-        return dist
+        return None
 
 
 def _wheel_dist_name(filename: str) -> str:
     return re.sub(r"[-_.]+", "_", filename.split("-")[0]).lower()
 
 
-def download_wheels(platform: str, cache: Path) -> list[Path]:
-    """The runtime wheels for one Blender platform, from the cache or PyPI."""
-    target = cache / platform
+def _pip_download(requirement: str, platform: str, python_version: str, target: Path) -> bool:
+    command = [sys.executable, "-m", "pip", "download", "--quiet", "--only-binary=:all:", "--no-deps",
+               "--python-version", python_version, "--implementation", "cp", "--dest", str(target)]
+    for tag in PLATFORMS[platform]:
+        command += ["--platform", tag]
+    command.append(requirement)
+    print(f"build_extension: pip download {requirement} ({platform}, Python {python_version})", flush=True)
+    return subprocess.run(command, stderr=subprocess.DEVNULL if "==" in requirement else None).returncode == 0
+
+
+def _cached_wheel(folder: Path, key: str, version: str | None = None) -> Path | None:
+    found = [w for w in folder.glob("*.whl") if _wheel_dist_name(w.name) == key
+             and (version is None or w.name.split("-")[1] == version)]
+    return max(found, key=lambda w: w.name) if found else None
+
+
+def download_wheels(platform: str, python_version: str, cache: Path, pure: dict[str, Path]) -> list[Path]:
+    """The runtime wheels for one Blender platform and Python, from the cache or the package index:
+    the release installed here, else (none for that Python) the newest that has a wheel for it.
+
+    ``pure`` maps a distribution to the pure-Python wheel already chosen for an older Python; it is
+    reused (Blender would install two releases of a pure wheel side by side) and new ones are added."""
+    target = cache / platform / f"py{python_version}"
     target.mkdir(parents=True, exist_ok=True)
     wheels = []
     for dist in RUNTIME_DISTRIBUTIONS:
-        requirement = _pinned(dist)
         key = re.sub(r"[-_.]+", "_", dist).lower()
-        version = requirement.partition("==")[2]
-        have = [w for w in target.glob("*.whl") if _wheel_dist_name(w.name) == key
-                and (not version or w.name.split("-")[1] == version)]
-        if not have:
-            command = [sys.executable, "-m", "pip", "download", "--quiet", "--only-binary=:all:", "--no-deps",
-                       "--python-version", PYTHON_VERSION, "--implementation", "cp", "--dest", str(target)]
-            for tag in PLATFORMS[platform]:
-                command += ["--platform", tag]
-            command.append(requirement)
-            print(f"build_extension: pip download {requirement} ({platform})", flush=True)
-            subprocess.run(command, check=True)
-            have = [w for w in target.glob("*.whl") if _wheel_dist_name(w.name) == key]
-        if not have:
-            raise RuntimeError(f"no wheel of {requirement} for {platform}")
-        wheels.append(sorted(have)[-1])
+        if key in pure:
+            wheels.append(pure[key])
+            continue
+        pinned = _installed_version(dist)
+        wheel = _cached_wheel(target, key, pinned) if pinned else None
+        if wheel is None and pinned and _pip_download(f"{dist}=={pinned}", platform, python_version, target):
+            wheel = _cached_wheel(target, key, pinned)
+        if wheel is None:
+            wheel = _cached_wheel(target, key)
+        if wheel is None and _pip_download(dist, platform, python_version, target):
+            wheel = _cached_wheel(target, key)
+        if wheel is None:
+            raise RuntimeError(f"no wheel of {dist} for {platform} and Python {python_version}")
+        if wheel.name.endswith("-none-any.whl"):
+            pure[key] = wheel
+        wheels.append(wheel)
     return wheels
 
 
@@ -148,10 +173,11 @@ def build_extension(out_dir, wheels: bool = True, split_platforms: bool = False,
     platforms = list(PLATFORMS) if platforms is None else list(platforms)
     wheel_files: list[Path] = []
     if wheels:
-        seen = {}
+        seen, pure = {}, {}
         for platform in platforms:
-            for wheel in download_wheels(platform, cache):
-                seen.setdefault(wheel.name, wheel)  # pure-Python wheels appear once
+            for python_version in PYTHON_VERSIONS:  # oldest first: a pure wheel must run on every one
+                for wheel in download_wheels(platform, python_version, cache, pure):
+                    seen.setdefault(wheel.name, wheel)
         wheel_files = sorted(seen.values(), key=lambda w: w.name)
     staging = stage(source, build / f"extension_src-{os.getpid()}", wheel_files, platforms if wheels else None)
     before = set(out_dir.glob("*.zip"))
