@@ -52,3 +52,8 @@ DEFAULT_STRENGTH = 1.0
 DEFAULT_SKIN_F0 = geometry.SKIN_F0  # keratin and chitin: n ≈ 1.54–1.56
 #: The clamp ε of n·ωi, n·ωv and w² in the runtime function, the NumPy specification's own value.
 GRAZING_EPS = geometry.GRAZING_EPS
+#: Length (m) of a shadow ray toward a sun or the world (``CHEBDIFF_FAR`` in shaders/osl/chebdiff.h).
+FAR_DISTANCE = 1.0e6
+#: How far (m) a shadow ray starts off the surface, along the shading normal, so that it does not meet
+#: the surface it leaves (the OSL path's ``trace`` skips the same first 1e-4 m).
+SHADOW_RAY_OFFSET = 1.0e-4

@@ -17,8 +17,11 @@ Inside, for each light the render uses (:func:`.lights.render_lights`, at most
 ``contract.MAX_LIGHTS``): the light's driven data, one light-sample group per sample
 (:mod:`.light_samples`), the table lookup (:mod:`.table_lookup`) × the sample's irradiance,
 converted from XYZ to the working space and multiplied by the light's colour; the world's
-term through the BRDF's draws. In Cycles with OSL the same function is built from script
-nodes instead (:mod:`.osl_group`), which also trace each sample's shadow ray. Each term is
+term through the BRDF's draws. Where Blender has the Raycast node (Cycles 5.2 and newer, SVM
+on every device) each light sample, each BRDF draw that meets a light and each world draw is
+tested for occluders by its own ray (:func:`visible`); EEVEE answers it from the screen only,
+so there the term stays unshadowed. In Cycles with OSL the same function is built from script
+nodes instead (:mod:`.osl_group`), which trace each sample's shadow ray themselves. Each term is
 mapped into the working space's gamut (luminance kept, saturation lowered until no channel
 is negative), × Strength × Mask, and emitted by its own closure.
 
@@ -47,9 +50,29 @@ XYZ_GROUP = "chebdiff XYZ to RGB"
 GAMUT_GROUP = "chebdiff Gamut"
 GAMUT_VERSION = 2
 #: The layout of a group's inside: a group built by another layout is rebuilt.
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 #: Scale of the shading position fed to the white noise that jitters light samples.
 JITTER_SCALE = 1.0e4
+
+
+def has_raycast() -> bool:
+    """Whether this Blender has the Raycast shader node (Cycles 5.2 and newer)."""
+    return hasattr(bpy.types, "ShaderNodeRaycast")
+
+
+def traces_shadows(path: str, mode: str) -> bool:
+    """Whether the node path casts shadow rays: in Cycles (the ``LINEAR`` lookups are Cycles') on a
+    Blender with the Raycast node; EEVEE's Raycast sees only what is on screen."""
+    return path == "NODES" and mode == "LINEAR" and has_raycast()
+
+
+def visible(b: nodes.Builder, origin, ray):
+    """1 where the segment ``ray`` (world space, its length the distance) from ``origin`` meets no
+    surface, else 0: a Raycast node, stopped just short of the light's own point."""
+    length = b.math("MULTIPLY", b.vmath("LENGTH", ray), 1.0 - 1e-5)
+    hit = b.node("ShaderNodeRaycast", [("Position", origin), ("Direction", b.vmath("NORMALIZE", ray)),
+                                       ("Length", length)]).outputs["Is Hit"]
+    return b.math("SUBTRACT", 1.0, hit)
 
 
 # --------------------------------------------------------------------------- colour
@@ -124,10 +147,13 @@ def _jitter(b: nodes.Builder, position, seed: float):
 class _Term:
     """The pieces one node-path build shares: frame, view, lookups, the BRDF's draws."""
 
-    def __init__(self, b: nodes.Builder, gin, tables: dict, mode: str, pairs: int):
+    def __init__(self, b: nodes.Builder, gin, tables: dict, mode: str, pairs: int, shadows: bool):
         self.b, self.gin, self.tables, self.mode = b, gin, tables, mode
         self.t, self.bt, self.n, self.position, view_world = _frame(b, gin)
         self.view = b.local(view_world, self.t, self.bt, self.n)
+        #: Where shadow rays start (None: no shadow rays).
+        self.origin = b.vmath("MULTIPLY_ADD", self.n, (contract.SHADOW_RAY_OFFSET,) * 3,
+                              self.position) if shadows else None
         self.f0 = gin.outputs["F0"]
         self.pairs = pairs
         self._groups: dict[str, object] = {}
@@ -151,6 +177,10 @@ class _Term:
 
     def density(self, light):
         return self.b.group(self._group("density"), [(0, light), (1, self.view)]).outputs[0]
+
+    def visible(self, ray):
+        """:func:`visible` from this shading point, or 1 without shadow rays."""
+        return visible(self.b, self.origin, ray) if self.origin is not None else 1.0
 
     def world(self, local):
         b = self.b
@@ -193,7 +223,8 @@ def _light(term: _Term, k: int, obj, layout: str, data: dict):
     if layout == "POINT":
         centre = (0.5, 0.5, 0.0) if obj.data.type == "AREA" else (0.0, 0.0, 0.0)
         node = _light_group(term, k, obj, data, centre, (0.0, 0.0, 0.0), f"Light {k} Sample")
-        return b.vmath("SCALE", term.lookup(node.outputs["Light"]), scale=node.outputs["Irradiance"])
+        irradiance = b.math("MULTIPLY", node.outputs["Irradiance"], term.visible(node.outputs["Shadow Ray"]))
+        return b.vmath("SCALE", term.lookup(node.outputs["Light"]), scale=irradiance)
     total = None
     for j, (_, draw_world, draw_density, draw_xyz) in enumerate(term.draws()):
         node = _light_group(term, k, obj, data, _jitter(b, term.position, k + 0.01 * (j + 1)), draw_world,
@@ -201,9 +232,11 @@ def _light(term: _Term, k: int, obj, layout: str, data: dict):
         term.hits[j].append(node.outputs["Hit"])
         radiance = b.math("DIVIDE", node.outputs["Radiance"], float(term.pairs))
         light_weight = b.math("MULTIPLY", _power_weight(b, node.outputs["Light Density"],
-                                                        term.density(node.outputs["Light"])), radiance)
+                                                        term.density(node.outputs["Light"])),
+                              b.math("MULTIPLY", radiance, term.visible(node.outputs["Shadow Ray"])))
+        hit = b.math("MULTIPLY", node.outputs["Hit"], term.visible(node.outputs["Hit Ray"]))
         hit_weight = b.math("MULTIPLY", _power_weight(b, draw_density, node.outputs["Hit Density"]),
-                            b.math("MULTIPLY", radiance, node.outputs["Hit"]))
+                            b.math("MULTIPLY", radiance, hit))
         xyz = b.vmath("ADD", b.vmath("SCALE", term.lookup(node.outputs["Light"]), scale=light_weight),
                       b.vmath("SCALE", draw_xyz, scale=hit_weight))
         total = xyz if total is None else b.vmath("ADD", total, xyz)
@@ -212,11 +245,11 @@ def _light(term: _Term, k: int, obj, layout: str, data: dict):
 
 def _world(term: _Term, image, to_rgb):
     """RGB of the world seen through the BRDF's draws: L_world(ωi) (f cos θi) / p(ωi), where no area
-    light is met."""
+    light is met and no surface is in the way."""
     b = term.b
     total = None
     for j, (_, draw_world, draw_density, draw_xyz) in enumerate(term.draws()):
-        open_sky = 1.0
+        open_sky = term.visible(b.vmath("SCALE", draw_world, scale=contract.FAR_DISTANCE))
         for hit in term.hits[j]:
             open_sky = b.math("MULTIPLY", open_sky, b.math("SUBTRACT", 1.0, hit))
         valid = b.math("GREATER_THAN", draw_density, 0.0)
@@ -291,7 +324,7 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
             terms.add_mapped(mapped)
     elif tables["images"]:
         to_rgb = xyz_group()
-        term = _Term(b, gin, tables, mode, pairs)
+        term = _Term(b, gin, tables, mode, pairs, traces_shadows(path, mode))
         for k, (obj, layout) in enumerate(light_layouts):
             data = lights.light_nodes(b, k, obj)
             light_xyz = _light(term, k, obj, layout, data)
@@ -316,6 +349,7 @@ def build_record(tables: dict, light_layouts: list, path: str, mode: str, soft_s
         "world": tables["world"].get(contract.WORLD_SIGNATURE_PROPERTY) if tables.get("world") is not None else None,
         "meta": tables["meta"], "L": tables["L"], "path": path, "mode": mode, "soft_samples": soft_samples,
         "format": FORMAT_VERSION, "osl": osl_group.digest() if path == "OSL" else None,
+        "shadows": traces_shadows(path, mode),
         "space": colour.scene_working_space(),
         "lights": [lights.signature(obj, layout) for obj, layout in light_layouts],
     }

@@ -11,7 +11,11 @@ Every group returns the same sockets:
 - ``Hit``: 1 when the BRDF's own draw (``BRDF Direction``, world space) meets the light;
   ``Hit Density``: the light's density for that direction;
 - ``Irradiance``: E⊥ in W/m², what the light delivers facing it, for a light small enough
-  to be evaluated at its centre (the lookup's factor C·(n·ωi) supplies the cosine).
+  to be evaluated at its centre (the lookup's factor C·(n·ωi) supplies the cosine);
+- ``Shadow Ray``: the world-space segment from the shading point to the light's sample (to the
+  centre of a point or spot light, :data:`contract.FAR_DISTANCE` long toward a sun), and
+  ``Hit Ray`` the same along the BRDF's draw up to where it meets the light: what a shadow ray
+  (:func:`.diffraction_group.visible`) tests for occluders.
 
 A sun is a cone of half-angle a (its angle's half), a point or spot light a sphere, the cone
 asin(r/d) toward its centre; an area light a rectangle, disk or ellipse. The diffraction group
@@ -29,18 +33,19 @@ from __future__ import annotations
 
 import math
 
-from . import nodes
+from . import contract, nodes
 
 SUN_GROUP = "chebdiff Sun Light"
 SPHERE_GROUP = "chebdiff Sphere Light"
 AREA_GROUP = "chebdiff Area Light"
-VERSION = 6
+VERSION = 7
 
 _FRAME = [("Tangent", "NodeSocketVector"), ("Bitangent", "NodeSocketVector"), ("Normal", "NodeSocketVector"),
           ("Position", "NodeSocketVector")]
 #: What every light group returns (see :func:`area_group` and :func:`_cone_outputs`).
 _OUTPUTS = [("Light", "NodeSocketVector"), ("Light Density", "NodeSocketFloat"), ("Radiance", "NodeSocketFloat"),
-            ("Hit", "NodeSocketFloat"), ("Hit Density", "NodeSocketFloat"), ("Irradiance", "NodeSocketFloat")]
+            ("Hit", "NodeSocketFloat"), ("Hit Density", "NodeSocketFloat"), ("Irradiance", "NodeSocketFloat"),
+            ("Shadow Ray", "NodeSocketVector"), ("Hit Ray", "NodeSocketVector")]
 
 
 def light_group(light):
@@ -82,13 +87,13 @@ def _perpendiculars(b, d):
     return p, b.vmath("CROSS_PRODUCT", d, p)
 
 
-def _cone_outputs(b, group, gout, frame, axis, half_angle, radiance, jitter, brdf):
+def _cone_outputs(b, group, gout, frame, axis, half_angle, radiance, jitter, brdf, distance):
     """Link a cone light's outputs (``precompute.light_sources.ConeLight``).
 
     Light: a direction drawn uniformly over the cone (ξ from ``Jitter``), density 1/(2π(1 − cos a));
     Hit: the BRDF's draw inside the cone; Irradiance: L_e · 2π(1 − cos a), what the cone
     delivers facing it when it is small enough to be evaluated at its centre (``Light`` then
-    is the axis: a zero half-angle draws nothing else).
+    is the axis: a zero half-angle draws nothing else); the shadow rays run ``distance`` (m).
     """
     t, bt, n = frame
     # 1 − cos a as 2 sin²(a/2): exact in float32 down to the smallest cones (1 − cos 1e-6 rounds to 0).
@@ -111,6 +116,8 @@ def _cone_outputs(b, group, gout, frame, axis, half_angle, radiance, jitter, brd
     group.links.new(b.math("MULTIPLY", density, hit), gout.inputs["Hit Density"])
     group.links.new(b.math("MULTIPLY", radiance, b.math("MULTIPLY", one_minus_cos, 2.0 * math.pi)),
                     gout.inputs["Irradiance"])
+    group.links.new(b.vmath("SCALE", drawn, scale=distance), gout.inputs["Shadow Ray"])
+    group.links.new(b.vmath("SCALE", brdf, scale=distance), gout.inputs["Hit Ray"])
     b.finish(gout)
 
 
@@ -129,7 +136,7 @@ def sun_group():
     half = b.math("MAXIMUM", b.math("MULTIPLY", b.math("MINIMUM", angle, 3.0), 0.5), 1e-6)
     sin_half = b.math("SINE", half)
     radiance = b.math("DIVIDE", power, b.math("MULTIPLY", b.math("MULTIPLY", sin_half, sin_half), math.pi))
-    _cone_outputs(b, group, gout, (t, bt, n), axis, half, radiance, jitter, brdf)
+    _cone_outputs(b, group, gout, (t, bt, n), axis, half, radiance, jitter, brdf, contract.FAR_DISTANCE)
     return group
 
 
@@ -175,7 +182,7 @@ def sphere_group():
     smooth = b.math("MULTIPLY", b.math("MULTIPLY", ramp, ramp), b.math("MULTIPLY_ADD", ramp, -2.0, 3.0))
     irradiance = b.math("MULTIPLY", irradiance, b.select(is_spot, smooth, 1.0))
     radiance = b.math("DIVIDE", irradiance, cone)
-    _cone_outputs(b, group, gout, (t, bt, n), axis, half, radiance, jitter, brdf)
+    _cone_outputs(b, group, gout, (t, bt, n), axis, half, radiance, jitter, brdf, distance)
     return group
 
 
@@ -255,5 +262,7 @@ def area_group():
     # A small light seen at its centre: E⊥ = L_e A cos θl / d², 0 when it faces away.
     group.links.new(b.math("MULTIPLY", b.math("DIVIDE", radiance, b.math("MAXIMUM", light_density, 1e-30)),
                            b.math("GREATER_THAN", light_density, 0.0)), gout.inputs["Irradiance"])
+    group.links.new(to_light, gout.inputs["Shadow Ray"])
+    group.links.new(b.vmath("SCALE", brdf, scale=b.math("MULTIPLY", distance, hit)), gout.inputs["Hit Ray"])
     b.finish(gout)
     return group

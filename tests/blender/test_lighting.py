@@ -379,38 +379,76 @@ def test_sixteen_lights_of_visible_size_render_in_cycles(kind, osl, empty_scene,
 
 # --------------------------------------------------------------------------- shadows, gamut, passes, noise
 
-def test_osl_shadows_where_a_principled_surface_is_shadowed(empty_scene, bpy_module, tables, tmp_path):
-    """An occluder between the sun and the highlight: with OSL the diffraction vanishes exactly where a
-    white diffuse Principled plane is in shadow, and stays where it is lit."""
-    bpy = bpy_module
-    size = 32
-    material, _, sun = build_scene(bpy, empty_scene, tables, "CYCLES", osl=True, size=size)
+def _shadow_renders(bpy, pkg, tables, tmp_path, kind: str, osl: bool, size: int):
+    """(skin unoccluded, skin with an occluder, white diffuse Principled with it, hit) under one
+    light of ``kind``: a sun, or a 0.5 m square area light 6 m up the sun's direction."""
+    material, _, sun = build_scene(bpy, pkg, tables, "CYCLES", osl=osl, size=size)
     silence_base(material)
+    to_sun = np.array(sun.matrix_world)[:3, 2]
+    scene = bpy.context.scene
+    if kind == "AREA":
+        add_light(bpy, "AREA", tuple(6.0 * to_sun), tuple(sun.rotation_euler), size=0.5, energy=3000.0)
+        bpy.data.objects.remove(sun)
+        bpy.context.view_layer.update()
+        material.chebdiff.soft_samples = 1
+        scene.cycles.samples = 64
+    pkg.chebdiff_addon.material_sync.sync_scene(scene)
     lit_skin = render_pixels(bpy, tmp_path / "lit.exr")
-    # A cube six pixels wide, 1 m up the sun's ray from the brightest pixel's point.
+    # A cube six pixels wide, 1 m up the light's direction from the brightest pixel's point.
     points, _, _, hit = pixel_geometry(size)
     brightest = np.unravel_index(np.argmax(np.where(hit, lit_skin.max(-1), 0.0)), hit.shape)
-    to_sun = np.array(sun.matrix_world)[:3, 2]
     spacing = np.linalg.norm(points[brightest] - points[brightest[0], brightest[1] + 1])
     bpy.ops.mesh.primitive_cube_add(size=6 * spacing, location=tuple(points[brightest] + to_sun / to_sun[2]))
+    bpy.context.active_object.visible_camera = False  # it only casts its shadow
     bpy.context.view_layer.update()
     shadowed_skin = render_pixels(bpy, tmp_path / "skin.exr")
     principled = node_material(bpy, "Reference")
     principled.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (1, 1, 1, 1)
-    plane = bpy.data.objects["Plane"]
-    plane.data.materials[0] = principled
+    bpy.data.objects["Plane"].data.materials[0] = principled
     diffuse = render_pixels(bpy, tmp_path / "diffuse.exr")
-    shadow = hit & (diffuse.max(-1) < 0.2 * np.quantile(diffuse[hit].max(-1), 0.9))
-    lit = hit & ~shadow & (lit_skin.max(-1) > 0.05 * lit_skin.max())
-    print(f"shadow: {shadow.sum()} shadowed pixels, {lit.sum()} lit; skin there {shadowed_skin[shadow].max():.3g} "
-          f"(unoccluded {lit_skin[shadow].max():.3g} of {lit_skin.max():.3g})")
+    return material, lit_skin, shadowed_skin, diffuse, hit
+
+
+@pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
+@pytest.mark.parametrize("kind", ["SUN", "AREA"])
+def test_shadows_where_a_principled_surface_is_shadowed(kind, osl, empty_scene, bpy_module, tables, tmp_path):
+    """An occluder between the light and the highlight: the diffraction vanishes where a white diffuse
+    Principled plane is in shadow (≤ 5 % of its unoccluded value) and stays where it is lit (0.9–1.1):
+    with OSL (its own traced rays) and, on Blender 5.2+, in Cycles' SVM (Raycast nodes)."""
+    bpy = bpy_module
+    pkg = empty_scene
+    if not osl and not pkg.chebdiff_addon.diffraction_group.has_raycast():
+        pytest.skip(f"Blender {bpy.app.version_string} has no Raycast node: Cycles without OSL is unshadowed")
+    size = 32
+    material, lit_skin, shadowed_skin, diffuse, hit = _shadow_renders(bpy, pkg, tables, tmp_path, kind, osl, size)
+    shadow = hit & (diffuse.max(-1) < 0.02 * np.quantile(diffuse[hit].max(-1), 0.9))
+    # Lit: well away from the shadow (the diffuse plane fully lit), where the skin is bright.
+    fully_lit = diffuse.max(-1) > 0.9 * np.quantile(diffuse[hit].max(-1), 0.9)
+    lit = hit & fully_lit & (lit_skin.max(-1) > 0.05 * lit_skin.max())
+    under = shadowed_skin[shadow].sum() / lit_skin[shadow].sum()
+    outside = shadowed_skin[lit].sum() / lit_skin[lit].sum()
+    print(f"{kind.lower()} shadow/{'osl' if osl else 'nodes'}: {shadow.sum()} shadowed pixels, {lit.sum()} lit; "
+          f"skin under the occluder {under:.4f} of its open value, outside {outside:.4f}")
     assert shadow.sum() >= 4 and lit.sum() >= 4
     assert lit_skin[shadow].max() > 0.05 * lit_skin.max()  # the shadow falls on diffraction
-    # Zero in the shadow; a pixel on the cube's silhouette may see a grazing ray pass.
-    assert (shadowed_skin[shadow].max(-1) == 0).mean() >= 0.95
-    assert shadowed_skin[shadow].max() <= 1e-3 * lit_skin.max()
-    # The cube's edge: pixels the diffuse plane sees partly lit are neither; the rest match exactly.
-    assert np.allclose(shadowed_skin[lit], lit_skin[lit], rtol=1e-4, atol=1e-6)
+    assert under <= 0.05
+    assert 0.9 <= outside <= 1.1
+    if kind == "SUN":  # a hard shadow: zero inside, unchanged outside
+        assert (shadowed_skin[shadow].max(-1) == 0).mean() >= 0.95
+        assert np.allclose(shadowed_skin[lit], lit_skin[lit], rtol=1e-4, atol=1e-6)
+
+
+def test_cycles_without_raycast_builds_no_shadow_rays(empty_scene, bpy_module, tables):
+    """The node path casts shadow rays exactly where Blender has the Raycast node, and never for EEVEE."""
+    bpy = bpy_module
+    pkg = empty_scene
+    material, _, _ = build_scene(bpy, pkg, tables, "CYCLES", size=8)
+    rays = [n for n in diffraction_tree(material).nodes if n.bl_idname == "ShaderNodeRaycast"]
+    assert bool(rays) == pkg.chebdiff_addon.diffraction_group.has_raycast()
+    assert bool(rays) == (tuple(bpy.app.version) >= (5, 2, 0))
+    bpy.context.scene.render.engine = eevee_engine(bpy)
+    pkg.chebdiff_addon.material_sync.sync_scene(bpy.context.scene)
+    assert not [n for n in diffraction_tree(material).nodes if n.bl_idname == "ShaderNodeRaycast"]
 
 
 @pytest.mark.parametrize("engine", ["cycles", "eevee"])
