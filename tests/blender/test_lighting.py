@@ -483,11 +483,15 @@ def show_pass(bpy, name: str) -> None:
     """Route the view layer's pass ``name`` to the compositor's output: the render is that pass."""
     scene = bpy.context.scene
     scene.render.use_compositing = True
-    if hasattr(scene, "compositing_node_group"):  # Blender 5.0: the compositor is a node group
+    properties = scene.bl_rna.properties  # looked up here: a deprecated property warns when read
+    if "compositing_node_group" in properties:  # Blender 5.0: the compositor is a node group
         tree = bpy.data.node_groups.new("Passes", "CompositorNodeTree")
         tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
         output = tree.nodes.new("NodeGroupOutput")
-        scene.compositing_node_group = tree
+        if "compositor_effects" in properties:  # 5.3: the node group is one of the scene's effects
+            scene.compositor_effects.new("Passes").node_group = tree
+        else:
+            scene.compositing_node_group = tree
     else:
         scene.use_nodes = True
         tree = scene.node_tree
