@@ -34,7 +34,7 @@ import json
 
 import bpy
 
-from . import colour, contract, light_samples, lights, nodes, osl_group, table_lookup
+from . import colour, contract, light_samples, lights, nodes, osl_group, table_lookup, world_light
 
 INPUTS = [
     ("Normal", "NodeSocketVector", (0.0, 0.0, 0.0), {"hide_value": True}),
@@ -243,10 +243,11 @@ def _light(term: _Term, k: int, obj, layout: str, data: dict):
     return total
 
 
-def _world(term: _Term, image, to_rgb):
+def _world(term: _Term, world: dict, to_rgb):
     """RGB of the world seen through the BRDF's draws: L_world(ωi) (f cos θi) / p(ωi), where no area
     light is met and no surface is in the way."""
     b = term.b
+    radiance_of = world_light.Radiance(b, world)
     total = None
     for j, (_, draw_world, draw_density, draw_xyz) in enumerate(term.draws()):
         open_sky = term.visible(b.vmath("SCALE", draw_world, scale=contract.FAR_DISTANCE))
@@ -255,8 +256,7 @@ def _world(term: _Term, image, to_rgb):
         valid = b.math("GREATER_THAN", draw_density, 0.0)
         weight = b.math("DIVIDE", b.math("MULTIPLY", valid, open_sky),
                         b.math("MULTIPLY", b.math("MAXIMUM", draw_density, 1e-30), term.pairs))
-        radiance = b.node("ShaderNodeTexEnvironment", [(0, draw_world)], image=image, interpolation="Linear",
-                          projection="EQUIRECTANGULAR", name=f"World Radiance {j}").outputs["Color"]
+        radiance = radiance_of.at(draw_world, j)
         rgb = b.vmath("MULTIPLY", b.group(to_rgb, [(0, b.vmath("SCALE", draw_xyz, scale=weight))]).outputs[0], radiance)
         total = rgb if total is None else b.vmath("ADD", total, rgb)
     return total
@@ -305,7 +305,7 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     """(Re)build ``group``'s inside for ``tables`` and ``light_layouts``.
 
     ``tables``: {"meta": table_lookup.lookup_meta(record), "L", "images", "domain_image",
-    "sampling", "world"} (images as datablocks, "world" the captured world or None; an empty
+    "sampling", "world"} (images as datablocks, "world" :func:`.world_light.source` or None; an empty
     ``images`` list builds a black term); ``light_layouts``: [(light object, 'POINT' | 'SHAPE')];
     ``path``: 'OSL' (:mod:`.osl_group`: script nodes, shadows traced) or 'NODES'; ``mode`` (the
     node path's): 'LINEAR' or 'MANUAL' (:mod:`.table_lookup`);
@@ -346,7 +346,7 @@ def build_record(tables: dict, light_layouts: list, path: str, mode: str, soft_s
         "images": [image.name for image in tables["images"]],
         "domain_image": tables["domain_image"].name if tables["domain_image"] is not None else None,
         "sampling": {k: image.name for k, image in (tables.get("sampling") or {}).items()},
-        "world": tables["world"].get(contract.WORLD_SIGNATURE_PROPERTY) if tables.get("world") is not None else None,
+        "world": world_light.source_signature(tables.get("world")),
         "meta": tables["meta"], "L": tables["L"], "path": path, "mode": mode, "soft_samples": soft_samples,
         "format": FORMAT_VERSION, "osl": osl_group.digest() if path == "OSL" else None,
         "shadows": traces_shadows(path, mode),

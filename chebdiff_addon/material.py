@@ -83,8 +83,8 @@ def table_set(material) -> tuple[dict, str]:
 def desired_record(material, scene) -> tuple[dict, dict, list, str]:
     """(build record, tables, light layouts, problem) of the group ``material`` should use in ``scene``."""
     tables, problem = table_set(material)
-    world = world_light.captured(scene) if world_light.glossy_visible(scene) else None
-    tables["world"] = world if world_light.lit(world) else None
+    world = world_light.source(scene)
+    tables["world"] = None if world_light.is_dark(world) else world
     layouts, _ = light_layouts(scene, material)
     path, mode = render_path(scene)
     s = material.chebdiff
@@ -129,7 +129,7 @@ def refresh(material, scene=None, force: bool = False, capture_world: bool = Fal
     if node is None:
         return False
     scene = scene if scene is not None else bpy.context.scene
-    if capture_world and world_light.glossy_visible(scene):
+    if capture_world:
         world_light.ensure_capture(scene)
     record, tables, layouts, problem = desired_record(material, scene)
     _note_problem(material, problem)

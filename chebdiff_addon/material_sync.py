@@ -5,8 +5,9 @@ use is recomputed (:func:`.material.desired_record`: the tables, L, the render p
 engine and shading system, the lights the render uses and their layouts); only when one
 differs from what was built is its group rebuilt. So adding, deleting, hiding, retyping or
 reshaping a light, switching Cycles ↔ EEVEE or toggling OSL takes effect at once, while a
-moved or re-coloured light only changes driven values. Nothing runs during a render. A
-changed world is captured again by a timer (capturing renders, which a handler must not).
+moved or re-coloured light only changes driven values. Nothing runs during a render. A world
+the group reads through a capture (:func:`.world_light.source`) is captured again by a timer
+when it changed (capturing renders, which a handler must not).
 """
 from __future__ import annotations
 
@@ -48,7 +49,7 @@ def sync_scene(scene) -> int:
 def _recapture_world():
     """Timer: capture the context scene's changed world, then rebuild what uses it (one shot)."""
     scene = bpy.context.scene
-    if scene is not None and material.scene_skins(scene) and world_light.glossy_visible(scene):
+    if scene is not None and material.scene_skins(scene):
         world_light.ensure_capture(scene)
         sync_scene(scene)
     return None
@@ -60,7 +61,8 @@ def on_depsgraph_update(scene, depsgraph=None) -> None:
     sync_scene(scene)
     world_changed = depsgraph is not None and any(isinstance(update.id, bpy.types.World)
                                                   for update in depsgraph.updates)
-    if world_changed and not bpy.app.background and world_light.captured(scene) is None \
+    world = world_light.source(scene) if world_changed else None
+    if world is not None and world["kind"] == "CAPTURE" and world["image"] is None and not bpy.app.background \
             and not bpy.app.timers.is_registered(_recapture_world):
         bpy.app.timers.register(_recapture_world, first_interval=0.5)
 

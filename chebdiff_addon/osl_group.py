@@ -15,7 +15,7 @@ result.
 - Each light k: per draw (or once, at its centre) ``chebdiff_light`` (the sample, its shadow
   rays, the BRDF draw's hit) → the tables and the density texel → ``chebdiff_series`` →
   ``chebdiff_term``, whose XYZ the next draw's term continues; the last one's RGB is the term.
-- The world: per draw the captured world image → ``chebdiff_world``, chained likewise.
+- The world: per draw its radiance (:class:`.world_light.Radiance`) → ``chebdiff_world``, chained likewise.
 
 Every term comes out in the working space's gamut, × Strength × Mask. The scripts' bytecode
 is stored in their nodes and their sources in internal texts (the shared ``chebdiff.h``
@@ -31,7 +31,7 @@ from pathlib import Path
 
 import bpy
 
-from . import colour, light_samples, lights, nodes
+from . import colour, light_samples, lights, nodes, world_light
 
 SHADER_DIR = Path(__file__).resolve().parents[1] / "shaders" / "osl"
 HEADER = "chebdiff.h"
@@ -230,10 +230,9 @@ def terms(b: nodes.Builder, gin, tables: dict, light_layouts: list, pairs: int) 
     world = tables.get("world")
     if world is not None:
         total = None
+        radiance_of = world_light.Radiance(b, world)
         for j, (direction, draw_term) in enumerate(draws):
-            radiance = b.node("ShaderNodeTexEnvironment", [(0, direction.outputs["World"])], image=world,
-                              interpolation="Linear", projection="EQUIRECTANGULAR",
-                              name=f"World Radiance {j}").outputs["Color"]
+            radiance = radiance_of.at(direction.outputs["World"], j)
             node = script_node(b, "chebdiff_world", [
                 ("World", direction.outputs["World"]), ("Lookup", draw_term.outputs["Lookup"]),
                 ("Density", draw_term.outputs["Density"]), ("OpenSky", open_sky[j]), ("Pairs", float(pairs)),

@@ -19,13 +19,16 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_material_render import (  # noqa: E402
     L_USED,
+    STRENGTH,
     bake_tables,
     build_scene,
     compare,
     diffraction_tree,
     eevee_engine,
+    into_gamut,
     node_material,
     pixel_geometry,
+    rec709,
     rec709_luminance,
     render_pixels,
     silence_base,
@@ -274,8 +277,9 @@ def equirect_lookup(image: np.ndarray, directions: np.ndarray) -> np.ndarray:
 
 
 def world_reference(tables, radiance_of, frame, view, n: int = 400):
-    """Σ over (u, v) cells (uniform in the tables' texture coordinate: fine at the mirror direction) of
-    L_world(ωi) (f cos θi) / cos θi du dv, for each point: MODEL.md §6 with du dv = cos θi dωi."""
+    """Linear Rec.709 per point: Σ over (u, v) cells (uniform in the tables' texture coordinate: fine at
+    the mirror direction) of L_world(ωi) (f cos θi) / cos θi du dv, MODEL.md §6 with du dv = cos θi dωi;
+    the term's XYZ is converted to RGB before it meets the world's RGB radiance."""
     grid = tables.grid
     s = (np.arange(n) + 0.5) / n
     x = s * grid.size - 0.5
@@ -290,54 +294,83 @@ def world_reference(tables, radiance_of, frame, view, n: int = 400):
         z2 = 1 - wx**2 - wy**2
         ok = z2 > 0
         wi = np.stack([wx[ok], wy[ok], np.sqrt(z2[ok])], -1)
-        values = tables.evaluate(wi, np.broadcast_to(view[k], wi.shape), L_USED, 0.04) / wi[:, 2:3]
+        values = rec709(tables.evaluate(wi, np.broadcast_to(view[k], wi.shape), L_USED, 0.04) / wi[:, 2:3])
         radiance = radiance_of(np.einsum("ji,nj->ni", frame[k], wi))
         out.append((values * radiance * W[ok][:, None]).sum(0))
     return np.array(out)
 
 
+def sky_pixels(height: int = 64, width: int = 128, window: float = 20.0) -> np.ndarray:
+    """An HDR-like equirectangular sky (RGBA, row 0 at the bottom): a gradient and a bright window."""
+    v = (np.arange(height) + 0.5) / height
+    sky = np.zeros((height, width, 4), np.float32)
+    sky[..., 0] = 0.2 + 0.8 * v[:, None]
+    sky[..., 1] = 0.3 + 0.6 * v[:, None]
+    sky[..., 2] = 1.0
+    sky[..., 3] = 1.0
+    sky[40:48, 20:36, :3] = window
+    return sky
+
+
+def packed_image(bpy, name: str, pixels: np.ndarray):
+    image = bpy.data.images.new(name, pixels.shape[1], pixels.shape[0], float_buffer=True)
+    image.pixels.foreach_set(pixels.ravel())
+    image.pack()
+    return image
+
+
+def world_render(bpy, material, tables, tmp_path, name: str, radiance_of):
+    """(render, reference) of the world term alone, the reference integrated over the hemisphere."""
+    size = bpy.context.scene.render.resolution_x
+    pixels = render_pixels(bpy, tmp_path / f"{name}.exr")
+    _, frame, view, hit = geometry(size)
+    rgb = into_gamut(world_reference(tables, radiance_of, frame, view), rec709_luminance())
+    return pixels, STRENGTH * np.where(hit[..., None], rgb.reshape(hit.shape + (3,)), 0.0), hit
+
+
 @pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
-@pytest.mark.parametrize("world", ["uniform", "image"])
+@pytest.mark.parametrize("world", ["uniform", "image", "procedural"])
 def test_world_lights_the_skin(world, osl, empty_scene, bpy_module, tables, tmp_path):
     """A uniform white world: every pixel within 10 % of the hemisphere's integral. An HDR-like image
-    (a sky gradient and a bright patch): p95 of |ΔY| ≤ 5 % of p99.5 against the same image's integral."""
+    (a sky gradient and a bright patch), read directly, and a procedural world, read through its
+    capture: p95 of |ΔY| ≤ 5 % of p99.5 against the same radiance's integral."""
     bpy = bpy_module
     pkg = empty_scene
-    size = 8
-    material, _ = scene_without_sun(bpy, pkg, tables, osl=osl, size=size)
+    material, _ = scene_without_sun(bpy, pkg, tables, osl=osl, size=8)
     scene = bpy.context.scene
     tree = scene.world.node_tree
     background = tree.nodes["Background"]
+    kinds = {"uniform": "COLOUR", "image": "ENVIRONMENT", "procedural": "CAPTURE"}
     if world == "uniform":
         background.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-    else:
-        height, width = 64, 128
-        v = (np.arange(height) + 0.5) / height
-        sky = np.zeros((height, width, 4), np.float32)
-        sky[..., 0] = 0.2 + 0.8 * v[:, None]
-        sky[..., 1] = 0.3 + 0.6 * v[:, None]
-        sky[..., 2] = 1.0
-        sky[..., 3] = 1.0
-        sky[40:48, 20:36, :3] = 20.0  # a bright window
-        image = bpy.data.images.new("Sky", width, height, float_buffer=True)
-        image.pixels.foreach_set(sky.ravel())
-        image.pack()
+    elif world == "image":
         environment = tree.nodes.new("ShaderNodeTexEnvironment")
-        environment.image = image
+        environment.image = packed_image(bpy, "Sky", sky_pixels())
         tree.links.new(environment.outputs["Color"], background.inputs["Color"])
+    else:
+        gradient = tree.nodes.new("ShaderNodeTexGradient")  # along the view's x: bright toward +x
+        ramp = tree.nodes.new("ShaderNodeMath")
+        ramp.operation = "MULTIPLY_ADD"
+        ramp.inputs[1].default_value, ramp.inputs[2].default_value = 1.5, 0.25
+        tree.links.new(gradient.outputs["Fac"], ramp.inputs[0])
+        tree.links.new(ramp.outputs[0], background.inputs["Color"])
+        background.inputs["Strength"].default_value = 2.0
     capture = pkg.chebdiff_addon.world_light.ensure_capture(scene)
+    assert pkg.chebdiff_addon.world_light.source(scene)["kind"] == kinds[world]
+    assert (capture is not None) == (world == "procedural")
     pkg.chebdiff_addon.material.refresh(material, scene)
-    assert any(n.name == "World Radiance 0" for n in diffraction_tree(material).nodes)
+    assert any(n.name == "World Radiance 0" for n in diffraction_tree(material).nodes) == (world != "uniform")
     material.chebdiff.soft_samples = 2
     silence_base(material)
     scene.cycles.samples = 2048
-    pixels = render_pixels(bpy, tmp_path / f"{world}.exr")
-    captured = np.array(capture.pixels[:], dtype=np.float64).reshape(capture.size[1], capture.size[0], 4)[..., :3]
     if world == "uniform":
-        assert np.allclose(captured, 1.0, atol=1e-3)
-    points, frame, view, hit = geometry(size)
-    reference = world_reference(tables, lambda d: equirect_lookup(captured, d), frame, view)
-    expected = to_pixels([(reference.reshape(hit.shape + (3,)), (1.0, 1.0, 1.0))], hit)
+        radiance_of = lambda d: np.ones(d.shape[:-1] + (3,))  # noqa: E731
+    elif world == "image":
+        radiance_of = lambda d: equirect_lookup(sky_pixels()[..., :3].astype(np.float64), d)  # noqa: E731
+    else:
+        captured = np.array(capture.pixels[:], dtype=np.float64).reshape(capture.size[1], capture.size[0], 4)
+        radiance_of = lambda d: 2.0 * equirect_lookup(captured[..., :3], d)  # noqa: E731  (captured at Strength 1)
+    pixels, expected, hit = world_render(bpy, material, tables, tmp_path, world, radiance_of)
     error, ratio = luminance_error(pixels, expected, hit)
     weights = rec709_luminance()
     per_pixel = np.abs(pixels[hit] @ weights / (expected[hit] @ weights) - 1)
@@ -347,6 +380,59 @@ def test_world_lights_the_skin(world, osl, empty_scene, bpy_module, tables, tmp_
         assert per_pixel.max() <= 0.10
     else:
         assert error <= 0.05
+
+
+def test_a_world_changed_after_the_bake_reaches_the_skin(empty_scene, bpy_module, tables, tmp_path):
+    """In a background session, without a rebake: the world's strength (from 0), colour and image
+    (another image, and new pixels in the same one), and its mapping's rotation reach the skin's world
+    term (total luminance within 3 % of the new world's integral)."""
+    bpy = bpy_module
+    pkg = empty_scene
+    material, _ = scene_without_sun(bpy, pkg, tables, size=8)
+    scene = bpy.context.scene
+    material.chebdiff.soft_samples = 2
+    silence_base(material)
+    scene.cycles.samples = 512
+    background = scene.world.node_tree.nodes["Background"]
+    background.inputs["Color"].default_value = (1.0, 0.5, 0.25, 1.0)
+    background.inputs["Strength"].default_value = 0.0
+    bpy.context.view_layer.update()
+    dark = render_pixels(bpy, tmp_path / "dark.exr")
+    assert dark.max() == 0.0
+
+    def follows(name, radiance_of):
+        bpy.context.view_layer.update()
+        pixels, expected, hit = world_render(bpy, material, tables, tmp_path, name, radiance_of)
+        ratio = luminance_error(pixels, expected, hit)[1]
+        print(f"world {name}: total luminance ratio {ratio:.4f}")
+        assert abs(ratio - 1) <= 0.03, name
+
+    background.inputs["Strength"].default_value = 1.0
+    follows("strength", lambda d: np.broadcast_to([1.0, 0.5, 0.25], d.shape[:-1] + (3,)))
+    background.inputs["Color"].default_value = (0.25, 0.5, 1.0, 1.0)
+    background.inputs["Strength"].default_value = 2.0
+    follows("colour", lambda d: np.broadcast_to([0.5, 1.0, 2.0], d.shape[:-1] + (3,)))
+    tree = scene.world.node_tree
+    environment = tree.nodes.new("ShaderNodeTexEnvironment")
+    environment.image = packed_image(bpy, "Sky A", sky_pixels(window=20.0))
+    tree.links.new(environment.outputs["Color"], background.inputs["Color"])
+    follows("image", lambda d: 2.0 * equirect_lookup(sky_pixels(window=20.0)[..., :3].astype(np.float64), d))
+    environment.image = packed_image(bpy, "Sky B", sky_pixels(window=60.0)[::-1].copy())
+    follows("another image", lambda d: 2.0 * equirect_lookup(sky_pixels(window=60.0)[::-1, :, :3].astype(np.float64),
+                                                             d))
+    environment.image.pixels.foreach_set(sky_pixels(window=5.0).ravel())
+    environment.image.pack()
+    follows("new pixels", lambda d: 2.0 * equirect_lookup(sky_pixels(window=5.0)[..., :3].astype(np.float64), d))
+    coordinates, mapping = tree.nodes.new("ShaderNodeTexCoord"), tree.nodes.new("ShaderNodeMapping")
+    tree.links.new(coordinates.outputs["Generated"], mapping.inputs["Vector"])
+    tree.links.new(mapping.outputs["Vector"], environment.inputs["Vector"])
+    bpy.context.view_layer.update()
+    mapping.inputs["Rotation"].default_value = (0.0, 0.0, math.radians(120.0))
+    turn = np.array([[math.cos(math.radians(120.0)), -math.sin(math.radians(120.0)), 0.0],
+                     [math.sin(math.radians(120.0)), math.cos(math.radians(120.0)), 0.0], [0.0, 0.0, 1.0]])
+    follows("rotated", lambda d: 2.0 * equirect_lookup(sky_pixels(window=5.0)[..., :3].astype(np.float64),
+                                                       d @ turn.T))
+    assert pkg.chebdiff_addon.world_light.source(scene)["kind"] == "ENVIRONMENT"
 
 
 @pytest.mark.parametrize("kind, osl", [("POINT", False), ("AREA", False), ("POINT", True)],
