@@ -31,6 +31,7 @@ the group keep every node, link and value of their own.
 from __future__ import annotations
 
 import json
+import math
 
 import bpy
 
@@ -53,6 +54,12 @@ GAMUT_VERSION = 2
 FORMAT_VERSION = 5
 #: Scale of the shading position fed to the white noise that jitters light samples.
 JITTER_SCALE = 1.0e4
+#: With one light per sample, the share of the choice spread evenly over the lights; the rest
+#: follows each light's irradiance at the point, so a dim light in the mirror direction still
+#: comes up at least this often (÷ the light count).
+EVEN_CHOICE_SHARE = 0.25
+#: The white-noise seed of the light choice (the draws use 100 + j and 200 + j, lights k + 0.01 (j + 1)).
+CHOICE_SEED = 300.0
 
 
 def has_raycast() -> bool:
@@ -262,6 +269,49 @@ def _world(term: _Term, world: dict, to_rgb):
     return total
 
 
+def _irradiance_estimate(term: _Term, obj, data: dict, luminance):
+    """A light's irradiance facing it at the shading point, its cone and shape ignored, × its colour's
+    luminance (``lights.irradiance_at``, per point): what the light choice is weighted by."""
+    b = term.b
+    kind = obj.data.type
+    estimate = data["power"]
+    if kind != "SUN":
+        to_light = b.vmath("SUBTRACT", data["location"], term.position)
+        d2 = b.math("MAXIMUM", b.vmath("DOT_PRODUCT", to_light, to_light), 1e-12)
+        estimate = b.math("DIVIDE", estimate, b.math("MULTIPLY", d2, math.pi if kind == "AREA" else 4.0 * math.pi))
+    return b.math("MULTIPLY", b.math("MAXIMUM", estimate, 0.0),
+                  b.math("MAXIMUM", b.vmath("DOT_PRODUCT", data["colour"], luminance), 0.0))
+
+
+def light_choice(term: _Term, lights_data: list, luminance) -> list:
+    """One light per render sample: [(chosen, 1 / probability)] per light, ``chosen`` exactly 0 or 1.
+
+    The probability is (1 − s)·E_k / ΣE + s / n (``EVEN_CHOICE_SHARE`` s; E the irradiance estimate,
+    all even where every E is 0); a white-noise ξ of the shading position picks the light whose
+    share of [0, 1) holds it. Weighting the chosen light's term by 1/probability keeps the sum
+    unbiased, and a Mix Shader whose factor is exactly 0 lets Cycles' SVM skip the others' nodes.
+    """
+    b, n = term.b, len(lights_data)
+    estimates = [_irradiance_estimate(term, obj, data, luminance) for obj, data in lights_data]
+    total = estimates[0]
+    for estimate in estimates[1:]:
+        total = b.math("ADD", total, estimate)
+    lit = b.math("GREATER_THAN", total, 0.0)
+    safe_total = b.math("MAXIMUM", total, 1e-30)
+    xi = b.separate(_jitter(b, term.position, CHOICE_SEED))[0]
+    choice, lower = [], None
+    for k, estimate in enumerate(estimates):
+        share = b.math("MULTIPLY", b.math("DIVIDE", estimate, safe_total), 1.0 - EVEN_CHOICE_SHARE)
+        probability = b.select(lit, b.math("ADD", share, EVEN_CHOICE_SHARE / n), 1.0 / n)
+        upper = b.math("ADD", lower, probability) if lower is not None else probability
+        below_upper = b.math("LESS_THAN", xi, upper) if k < n - 1 else 1.0
+        chosen = below_upper if lower is None else b.math("MULTIPLY", b.math("SUBTRACT", 1.0, b.math(
+            "LESS_THAN", xi, lower)), below_upper)
+        choice.append((chosen, b.math("DIVIDE", 1.0, probability)))
+        lower = upper
+    return choice
+
+
 def pairs_needed(light_layouts: list, soft_samples: int, world: bool) -> int:
     """The BRDF draws per render sample: ``soft_samples`` (at least one) when a light is integrated
     over its shape or the world is seen."""
@@ -281,15 +331,21 @@ class _Terms:
         self.b, self.weight, self.luminance = b, weight, luminance
         self.shader = self.colour = None
 
-    def add(self, rgb) -> None:
+    def add(self, rgb, choice=None) -> None:
+        """Add a term: ``rgb`` into the gamut × Strength × Mask; ``choice`` (chosen, 1/probability) of
+        :func:`light_choice` makes it a branch Cycles' SVM skips unless it is chosen."""
         b = self.b
+        weight = self.weight if choice is None else b.math("MULTIPLY", self.weight, choice[1])
         self.add_mapped(b.vmath("SCALE", b.group(gamut_group(), [(0, rgb), (1, self.luminance)]).outputs[0],
-                                scale=self.weight))
+                                scale=weight), None if choice is None else choice[0])
 
-    def add_mapped(self, mapped) -> None:
-        """Add a term already in the gamut and × Strength × Mask."""
+    def add_mapped(self, mapped, chosen=None) -> None:
+        """Add a term already in the gamut and × Strength × Mask (× ``chosen``, exactly 0 or 1)."""
         b = self.b
         emission = b.node("ShaderNodeEmission", [(0, mapped), (1, 1.0)]).outputs[0]
+        if chosen is not None:
+            emission = b.node("ShaderNodeMixShader", [(0, chosen), (2, emission)]).outputs[0]
+            mapped = b.vmath("SCALE", mapped, scale=chosen)
         self.shader = emission if self.shader is None else b.node("ShaderNodeAddShader",
                                                                   [(0, self.shader), (1, emission)]).outputs[0]
         self.colour = mapped if self.colour is None else b.vmath("ADD", self.colour, mapped)
@@ -301,7 +357,8 @@ class _Terms:
         return self.shader, self.colour
 
 
-def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_samples: int) -> None:
+def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_samples: int,
+          one_light: bool = False) -> None:
     """(Re)build ``group``'s inside for ``tables`` and ``light_layouts``.
 
     ``tables``: {"meta": table_lookup.lookup_meta(record), "L", "images", "domain_image",
@@ -309,7 +366,8 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     ``images`` list builds a black term); ``light_layouts``: [(light object, 'POINT' | 'SHAPE')];
     ``path``: 'OSL' (:mod:`.osl_group`: script nodes, shadows traced) or 'NODES'; ``mode`` (the
     node path's): 'LINEAR' or 'MANUAL' (:mod:`.table_lookup`);
-    ``soft_samples``: the light and BRDF draws per render sample for lights of visible size.
+    ``soft_samples``: the light and BRDF draws per render sample for lights of visible size;
+    ``one_light``: the node path evaluates one light per render sample (:func:`light_choice`).
     """
     nodes.rebuild_group(group, INPUTS, OUTPUTS)
     b = nodes.Builder(group)
@@ -325,10 +383,12 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     elif tables["images"]:
         to_rgb = xyz_group()
         term = _Term(b, gin, tables, mode, pairs, traces_shadows(path, mode))
-        for k, (obj, layout) in enumerate(light_layouts):
-            data = lights.light_nodes(b, k, obj)
+        lights_data = [(obj, lights.light_nodes(b, k, obj)) for k, (obj, _) in enumerate(light_layouts)]
+        choice = light_choice(term, lights_data, luminance) if one_light and len(lights_data) > 1 else None
+        for k, ((obj, layout), (_, data)) in enumerate(zip(light_layouts, lights_data, strict=True)):
             light_xyz = _light(term, k, obj, layout, data)
-            terms.add(b.vmath("MULTIPLY", b.group(to_rgb, [(0, light_xyz)]).outputs[0], data["colour"]))
+            terms.add(b.vmath("MULTIPLY", b.group(to_rgb, [(0, light_xyz)]).outputs[0], data["colour"]),
+                      choice[k] if choice is not None else None)
         if world is not None:
             terms.add(_world(term, world, to_rgb))
     shader, colour_total = terms.outputs()
@@ -337,10 +397,12 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     group.links.new(gate.outputs[0], gout.inputs["Shader"])
     group.links.new(colour_total, gout.inputs["Colour"])
     b.finish(gout)
-    group[contract.GROUP_PROPERTY] = json.dumps(build_record(tables, light_layouts, path, mode, soft_samples))
+    group[contract.GROUP_PROPERTY] = json.dumps(build_record(tables, light_layouts, path, mode, soft_samples,
+                                                             one_light))
 
 
-def build_record(tables: dict, light_layouts: list, path: str, mode: str, soft_samples: int) -> dict:
+def build_record(tables: dict, light_layouts: list, path: str, mode: str, soft_samples: int,
+                 one_light: bool = False) -> dict:
     """What a group's inside depends on: a different record means a rebuild."""
     return {
         "images": [image.name for image in tables["images"]],
@@ -349,7 +411,7 @@ def build_record(tables: dict, light_layouts: list, path: str, mode: str, soft_s
         "world": world_light.source_signature(tables.get("world")),
         "meta": tables["meta"], "L": tables["L"], "path": path, "mode": mode, "soft_samples": soft_samples,
         "format": FORMAT_VERSION, "osl": osl_group.digest() if path == "OSL" else None,
-        "shadows": traces_shadows(path, mode),
+        "shadows": traces_shadows(path, mode), "one_light": bool(one_light and path == "NODES"),
         "space": colour.scene_working_space(),
         "lights": [lights.signature(obj, layout) for obj, layout in light_layouts],
     }

@@ -88,7 +88,8 @@ def desired_record(material, scene) -> tuple[dict, dict, list, str]:
     layouts, _ = light_layouts(scene, material)
     path, mode = render_path(scene)
     s = material.chebdiff
-    record = diffraction_group.build_record(tables, layouts, path, mode, int(s.soft_samples))
+    record = diffraction_group.build_record(tables, layouts, path, mode, int(s.soft_samples),
+                                            s.light_sampling == 'ONE')
     return record, tables, layouts, problem
 
 
@@ -145,7 +146,7 @@ def refresh(material, scene=None, force: bool = False, capture_world: bool = Fal
         if group is None:
             group = bpy.data.node_groups.new(contract.DIFFRACTION_GROUP, "ShaderNodeTree")
         path, mode = record["path"], record["mode"]
-        diffraction_group.build(group, tables, layouts, path, mode, record["soft_samples"])
+        diffraction_group.build(group, tables, layouts, path, mode, record["soft_samples"], record["one_light"])
         _point_at(node, group)
         built = True
     update_values(material)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import bake_job, contract, material as skin, scene_analysis, table_images, uv_check
+from . import bake_job, contract, diffraction_group, material as skin, scene_analysis, table_images, uv_check
 
 
 def _progress(layout, fraction: float, text: str) -> None:
@@ -78,10 +78,13 @@ def draw_appearance(layout, context, s, material) -> None:
     if left_out:
         _note(box, f"{left_out} more lights are left out: the {contract.MAX_LIGHTS} brightest at the object are used",
               'ERROR')
-    path, _ = skin.render_path(scene)
-    if path != "OSL":
-        _note(box, "Not shadowed here: shadows need Cycles with Open Shading Language", 'INFO')
+    path, mode = skin.render_path(scene)
+    if path != "OSL" and not diffraction_group.traces_shadows(path, mode):
+        _note(box, "Not shadowed here: shadows need Cycles (Blender 5.2 or newer, or Open Shading Language)",
+              'INFO')
     box.prop(s, "soft_samples")
+    if path != "OSL":
+        box.prop(s, "light_sampling")
 
 
 def draw_quality(layout, s, material, record, running: bool) -> None:

@@ -262,6 +262,16 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
                     "sample (more: less noise, slower); 0 treats every light as a point",
         default=1, min=0, max=4, update=_structure_update,
     )
+    light_sampling: EnumProperty(
+        name="Light Sampling",
+        description="How many of the scene's lights each render sample evaluates",
+        items=[('ALL', "Every Light", "Each render sample evaluates every light: the least noise per sample, "
+                                     "a cost that grows with the number of lights"),
+               ('ONE', "One Light", "Each render sample evaluates one light, chosen by its brightness at the "
+                                    "surface: the cost of one light however many there are, more noise per "
+                                    "sample (Cycles without Open Shading Language and EEVEE)")],
+        default='ALL', update=_structure_update,
+    )
     # --- the last bake (written by bake_job on the main thread) ------------------------
     status: EnumProperty(
         name="Status", description="Outcome of the last bake",

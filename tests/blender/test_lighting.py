@@ -183,6 +183,40 @@ def test_point_like_lights_match_the_specification(case, osl, empty_scene, bpy_m
     assert result["peak"] > 0.01 and result["ok"], result
 
 
+def test_one_light_per_sample_converges_to_every_light(empty_scene, bpy_module, tables, tmp_path):
+    """Light Sampling "One Light": each render sample evaluates one of four point-like lights (its term
+    behind a Mix Shader whose factor is exactly 0 or 1) weighted by 1/probability; over many samples the
+    render converges to the "Every Light" render, which is exact in one sample."""
+    bpy = bpy_module
+    pkg = empty_scene
+    material, _ = scene_without_sun(bpy, pkg, tables, size=16)
+    silence_base(material)
+    scene = bpy.context.scene
+    for case in ("point", "spot", "sun", "area"):
+        kind, location, rotation, settings = POINT_LIKE[case]
+        add_light(bpy, kind, location, rotation, **settings)
+    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    every = render_pixels(bpy, tmp_path / "every.exr")
+    material.chebdiff.light_sampling = "ONE"
+    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    mixes = [n for n in diffraction_tree(material).nodes if n.bl_idname == "ShaderNodeMixShader"
+             and n.inputs[0].is_linked and n.inputs[2].is_linked and not n.inputs[1].is_linked]
+    assert len(mixes) == 4
+    scene.cycles.samples = 1
+    one_sample = render_pixels(bpy, tmp_path / "one-sample.exr")
+    scene.cycles.samples = 1024
+    converged = render_pixels(bpy, tmp_path / "one.exr")
+    _, _, _, hit = geometry(16)
+    weights = rec709_luminance()
+    y_every, y_one = every[hit] @ weights, converged[hit] @ weights
+    error = np.quantile(np.abs(y_one - y_every), 0.95) / np.quantile(y_every, 0.995)
+    ratio = y_one.sum() / y_every.sum()
+    print(f"one light per sample: p95 |ΔY| {error:.2%} of p99.5, total ratio {ratio:.4f}; "
+          f"one sample: total ratio {(one_sample[hit] @ weights).sum() / y_every.sum():.3f}")
+    assert not np.allclose(one_sample, every, rtol=1e-3, atol=1e-6)  # one sample sees one light
+    assert np.isfinite(converged).all() and abs(ratio - 1) <= 0.02 and error <= 0.03
+
+
 def shaped_reference(tables, light, points, frame, view, n=96):
     """∫ L_e (f cos θi) dω over the light's exact shape (stratified points; a cone by equal solid angle)."""
     m = np.array(light.matrix_world)
