@@ -2,21 +2,26 @@
 """Render cost of Diffraction Skin: Cycles CPU time with the skin vs the Principled base alone.
 
     .venv/bin/python benchmarks/render_cost.py [--blend demo.blend] [--samples 16] [--repeats 2]
-        [--width 320 --height 240] [--frame 16] [--json out.json]
+        [--width 320 --height 240] [--frame 16] [--lights 1,8,32] [--paths svm,osl] [--json out.json]
 
-The demo's snake scene (eight lights of every kind, the HDRI-like world, shadows) is
-rendered for each Cycles shading path — SVM nodes, and OSL, where every light sample and
-world draw is occlusion-tested — once with the full skin (Principled base + the
-diffraction group) and once with the material output relinked to the Principled base
-alone (same scene, lights, samples and shading path). After one warm-up render per
-configuration (scene sync, kernels, OSL compilation) the best of ``--repeats`` is kept.
-Prints the seconds and the ratio skin / base (target ≤ 2×), for the demo's camera and for
-a close-up where the body fills most of the frame.
+The demo's snake scene (eight lights of every kind, the HDRI-like world) is rendered for each
+Cycles shading path — SVM nodes (every light at every sample, and *One Light* per sample) and
+OSL — once with the full skin (Principled base + the diffraction group) and once with the
+material output relinked to the Principled base alone (same scene, lights, samples and shading
+path; shadows wherever the path casts them). ``--lights`` sets the scene's light count: the key
+light alone, the demo's eight, or the eight and copies of its glints around the snake. After one
+warm-up render per configuration (scene sync, kernels, OSL compilation) the best of
+``--repeats`` is kept. One line per case:
+
+    render_cost: view=<demo|close-up> lights=<N> path=<svm|svm-one|osl> ratio=<skin/base> ...
+
+for the demo's camera and for a close-up where the body fills most of the frame.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import tempfile
@@ -24,6 +29,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+VIEWS = {"demo": None, "close-up": ((-1.2, 0.12, 0.5), (-1.2, 0.3, 0.1))}
 
 
 def _render(bpy, scene, repeats: int) -> float:
@@ -44,6 +50,28 @@ def _set_output(material, owned: dict, base_only: bool) -> None:
     tree.links.new(source.outputs[0], tree.nodes[owned["output"]].inputs["Surface"])
 
 
+def set_light_count(bpy, scene, count: int) -> int:
+    """Hide all but the key light (1), show the demo's eight (8), or add copies of its glints on a ring
+    around the snake up to ``count``; returns the lights the render uses."""
+    demo = sorted((o for o in scene.objects if o.type == "LIGHT" and not o.name.startswith("Extra")),
+                  key=lambda o: o.name != "Key Light")
+    for obj in [o for o in scene.objects if o.name.startswith("Extra")]:
+        bpy.data.objects.remove(obj)
+    for k, obj in enumerate(demo):
+        obj.hide_render = k >= count
+    glint = next(o for o in demo if o.data.type == "POINT")
+    for k in range(max(0, count - len(demo))):
+        angle = 2.0 * math.pi * k / max(1, count - len(demo))
+        extra = glint.copy()
+        extra.data = glint.data.copy()
+        extra.data.energy = glint.data.energy * 0.5
+        extra.name = f"Extra {k}"
+        extra.location = (2.0 * math.cos(angle), 2.0 * math.sin(angle), 0.3 + 0.6 * (k % 3))
+        scene.collection.objects.link(extra)
+    bpy.context.view_layer.update()
+    return sum(1 for o in scene.objects if o.type == "LIGHT" and not o.hide_render)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--blend", default=str(ROOT / "demo.blend"))
@@ -52,6 +80,9 @@ def main(argv=None) -> int:
     parser.add_argument("--width", type=int, default=320)
     parser.add_argument("--height", type=int, default=240)
     parser.add_argument("--frame", type=int, default=16)
+    parser.add_argument("--lights", default="8", help="comma-separated light counts (1, 8, or more)")
+    parser.add_argument("--paths", default="svm,svm-one,osl", help="comma-separated: svm, svm-one, osl")
+    parser.add_argument("--views", default="demo,close-up")
     parser.add_argument("--json", default="")
     args = parser.parse_args(argv)
 
@@ -72,27 +103,31 @@ def main(argv=None) -> int:
     scene.cycles.samples = args.samples
     scene.cycles.device = "CPU"
     skin = bpy.data.materials[make_demo_blend.SKIN]
-    lights = [obj for obj in scene.objects if obj.type == "LIGHT"]
-    results = {"samples": args.samples, "resolution": [args.width, args.height], "frame": args.frame,
-               "threads": os.cpu_count(), "lights": len(lights)}
-    views = {"demo": None, "closeup": ((-1.2, 0.12, 0.5), (-1.2, 0.3, 0.1))}
+    results = {"blender": bpy.app.version_string, "samples": args.samples, "resolution": [args.width, args.height],
+               "frame": args.frame, "threads": os.cpu_count(), "cases": []}
     camera = scene.camera
-    for view, pose in views.items():
+    for view in args.views.split(","):
+        pose = VIEWS[view]
         if pose is not None:  # the body filling most of the frame: the skin's worst case
             camera.animation_data_clear()
             camera.location = pose[0]
             make_demo_blend.look_at(camera, pose[1])
-        for path in ("nodes", "osl"):
-            scene.cycles.shading_system = path == "osl"
-            sync_scene(scene)
-            _set_output(skin, owned, base_only=True)
-            base = _render(bpy, scene, args.repeats)
-            _set_output(skin, owned, base_only=False)
-            full = _render(bpy, scene, args.repeats)
-            results[f"{view}/{path}"] = {"base_s": base, "skin_s": full, "ratio": full / base}
-            print(f"render_cost: {view:7s} {path:5s}: Principled only {base:6.2f} s, "
-                  f"Diffraction Skin {full:6.2f} s, ratio {full / base:.2f}x ({len(lights)} lights, world, "
-                  f"L = {skin.chebdiff.L}, {args.width}x{args.height}, {args.samples} samples)", flush=True)
+        for count in (int(c) for c in args.lights.split(",")):
+            used = set_light_count(bpy, scene, count)
+            for path in args.paths.split(","):
+                scene.cycles.shading_system = path == "osl"
+                skin.chebdiff.light_sampling = "ONE" if path == "svm-one" else "ALL"
+                sync_scene(scene)
+                _set_output(skin, owned, base_only=True)
+                base = _render(bpy, scene, args.repeats)
+                _set_output(skin, owned, base_only=False)
+                full = _render(bpy, scene, args.repeats)
+                results["cases"].append({"view": view, "lights": used, "path": path, "base_s": base,
+                                         "skin_s": full, "ratio": full / base})
+                print(f"render_cost: view={view} lights={used} path={path} ratio={full / base:.2f} "
+                      f"(Principled only {base:.2f} s, Diffraction Skin {full:.2f} s; L = {skin.chebdiff.L}, "
+                      f"{args.width}x{args.height}, {args.samples} samples, Blender {bpy.app.version_string})",
+                      flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
     return 0

@@ -93,7 +93,10 @@ def only_bpy_path(folder: Path) -> Path:
         if key in seen:
             continue
         seen.add(key)
-        dist = importlib.metadata.distribution(name)
+        try:
+            dist = importlib.metadata.distribution(name)
+        except importlib.metadata.PackageNotFoundError:  # required only under another marker (Python version)
+            continue
         site = Path(dist.locate_file(""))
         tops = {Path(str(f)).parts[0] for f in dist.files or () if not str(f).startswith("..")}
         for top in tops:
