@@ -38,7 +38,7 @@ from . import contract, nodes
 SUN_GROUP = "chebdiff Sun Light"
 SPHERE_GROUP = "chebdiff Sphere Light"
 AREA_GROUP = "chebdiff Area Light"
-VERSION = 7
+VERSION = 8
 
 _FRAME = [("Tangent", "NodeSocketVector"), ("Bitangent", "NodeSocketVector"), ("Normal", "NodeSocketVector"),
           ("Position", "NodeSocketVector")]
@@ -91,9 +91,9 @@ def _cone_outputs(b, group, gout, frame, axis, half_angle, radiance, jitter, brd
     """Link a cone light's outputs (``precompute.light_sources.ConeLight``).
 
     Light: a direction drawn uniformly over the cone (ξ from ``Jitter``), density 1/(2π(1 − cos a));
-    Hit: the BRDF's draw inside the cone; Irradiance: L_e · 2π(1 − cos a), what the cone
-    delivers facing it when it is small enough to be evaluated at its centre (``Light`` then
-    is the axis: a zero half-angle draws nothing else); the shadow rays run ``distance`` (m).
+    Hit: the BRDF's draw inside the cone; Irradiance: L_e · π sin²a, what the cone delivers facing
+    it (∫ cos θ dω over the cone), for a cone small enough to be evaluated at its centre (``Light``
+    then is the axis: a zero half-angle draws nothing else); the shadow rays run ``distance`` (m).
     """
     t, bt, n = frame
     # 1 − cos a as 2 sin²(a/2): exact in float32 down to the smallest cones (1 − cos 1e-6 rounds to 0).
@@ -114,7 +114,8 @@ def _cone_outputs(b, group, gout, frame, axis, half_angle, radiance, jitter, brd
     group.links.new(radiance, gout.inputs["Radiance"])
     group.links.new(hit, gout.inputs["Hit"])
     group.links.new(b.math("MULTIPLY", density, hit), gout.inputs["Hit Density"])
-    group.links.new(b.math("MULTIPLY", radiance, b.math("MULTIPLY", one_minus_cos, 2.0 * math.pi)),
+    sin_half = b.math("SINE", half_angle)
+    group.links.new(b.math("MULTIPLY", radiance, b.math("MULTIPLY", b.math("MULTIPLY", sin_half, sin_half), math.pi)),
                     gout.inputs["Irradiance"])
     group.links.new(b.vmath("SCALE", drawn, scale=distance), gout.inputs["Shadow Ray"])
     group.links.new(b.vmath("SCALE", brdf, scale=distance), gout.inputs["Hit Ray"])
@@ -159,17 +160,15 @@ def sphere_group():
     d2 = b.math("MAXIMUM", b.vmath("DOT_PRODUCT", to_light, to_light), 1e-12)
     distance = b.math("SQRT", d2)
     axis = b.vmath("SCALE", to_light, scale=b.math("INVERSE_SQRT", d2))
-    # The sphere's radiance, with the cone it fills: P/(4π r²·π); a radius of 0 is a point of
-    # intensity P/(4π), which a cone of half-angle 1e-6 and the same irradiance stands for.
+    # The sphere's radiance P/(4π r²·π), whatever the distance; a radius of 0 is a point of
+    # intensity P/(4π), which a sphere of radius 1e-6 d and the same irradiance stands for.
     r = b.math("MAXIMUM", radius, b.math("MULTIPLY", distance, 1e-6))
     half = b.math("ARCSINE", b.math("MINIMUM", b.math("DIVIDE", r, distance), 0.999))
-    sin_quarter = b.math("SINE", b.math("MULTIPLY", half, 0.5))
-    cone = b.math("MULTIPLY", b.math("MULTIPLY", sin_quarter, sin_quarter), 4.0 * math.pi)  # 2π(1 − cos a)
-    point_irradiance = b.math("DIVIDE", power, b.math("MULTIPLY", d2, 4.0 * math.pi))
     # Without normalize, Cycles divides by 1 instead of the sphere area 4πr² (4 at r = 0).
     area = b.select(b.math("GREATER_THAN", radius, 0.0), b.math("MULTIPLY", b.math("MULTIPLY", radius, radius),
                                                                 4.0 * math.pi), 4.0)
-    irradiance = b.math("MULTIPLY", point_irradiance, b.select(normalize, 1.0, area))
+    radiance = b.math("DIVIDE", b.math("MULTIPLY", power, b.select(normalize, 1.0, area)),
+                      b.math("MULTIPLY", b.math("MULTIPLY", r, r), 4.0 * math.pi * math.pi))
     # Spot cone in the light's scaled frame.
     ray = b.node("ShaderNodeVectorRotate", [(0, b.vmath("SCALE", axis, scale=-1.0)), ("Rotation", rotation)],
                  rotation_type="EULER_XYZ", invert=True).outputs[0]
@@ -180,8 +179,7 @@ def sphere_group():
     width = b.math("MAXIMUM", b.math("MULTIPLY", b.math("SUBTRACT", 1.0, cos_half), spot_blend), 1e-9)
     ramp = b.math("DIVIDE", b.math("SUBTRACT", z, cos_half), width, clamp=True)
     smooth = b.math("MULTIPLY", b.math("MULTIPLY", ramp, ramp), b.math("MULTIPLY_ADD", ramp, -2.0, 3.0))
-    irradiance = b.math("MULTIPLY", irradiance, b.select(is_spot, smooth, 1.0))
-    radiance = b.math("DIVIDE", irradiance, cone)
+    radiance = b.math("MULTIPLY", radiance, b.select(is_spot, smooth, 1.0))
     _cone_outputs(b, group, gout, (t, bt, n), axis, half, radiance, jitter, brdf, distance)
     return group
 

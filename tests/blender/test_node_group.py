@@ -289,3 +289,36 @@ def test_rotated_uv_islands_are_warned_about(empty_scene, bpy_module):
     print(f"smart-projected sphere: the tangent turns across {share:.1%} of the interior edges")
     assert share > uv_check.WARN_SHARE
     assert "rotated" in uv_check.warning(sphere)
+
+
+@pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
+def test_a_flat_skin_reflects_a_near_sphere_light_like_a_fresnel_mirror(osl, empty_scene, bpy_module, tmp_path):
+    """A sphere light of radius r whose centre is 1.5 r above the plane, in the mirror direction: the
+    flat skin's reflection of it is within 3 % of the Schlick-coloured Glossy BSDF's (its radiance
+    P/(4π²r²) however near the light is)."""
+    bpy = bpy_module
+    pkg = empty_scene
+    f0, radius = 0.045, 0.3
+    material, camera = scene_without_sun(bpy, pkg, flat_tables(pkg, 20.0), osl=osl, size=32)
+    camera.data.lens = 50.0
+    material.chebdiff.strength = 1.0
+    material.chebdiff.f0 = f0
+    silence_base(material)
+    theta = math.radians(25.0)  # the camera's, from test_material_render.camera_pose
+    centre = 1.5 * radius / math.cos(theta) * np.array([-math.sin(theta), 0.0, math.cos(theta)])
+    light = add_light(bpy, "POINT", tuple(centre), energy=200.0, shadow_soft_size=radius)
+    light.visible_camera = False
+    scene = bpy.context.scene
+    scene.cycles.samples = 256
+    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    skin = render_pixels(bpy, tmp_path / "skin.exr")
+    bpy.data.objects["Plane"].data.materials[0] = schlick_glossy(bpy, f0)
+    glossy = render_pixels(bpy, tmp_path / "glossy.exr")
+    weights = rec709_luminance()
+    y_skin, y_glossy = skin @ weights, glossy @ weights
+    seen = y_glossy > 0.05 * y_glossy.max()
+    total = y_skin[seen].sum() / y_glossy[seen].sum()
+    print(f"near sphere light/{'osl' if osl else 'nodes'}: Y ratio to Schlick glossy {total:.4f} over "
+          f"{seen.sum()} pixels")
+    assert seen.sum() >= 20
+    assert abs(total - 1.0) <= 0.03
