@@ -38,7 +38,7 @@ from . import contract, nodes
 SUN_GROUP = "chebdiff Sun Light"
 SPHERE_GROUP = "chebdiff Sphere Light"
 AREA_GROUP = "chebdiff Area Light"
-VERSION = 8
+VERSION = 9
 
 _FRAME = [("Tangent", "NodeSocketVector"), ("Bitangent", "NodeSocketVector"), ("Normal", "NodeSocketVector"),
           ("Position", "NodeSocketVector")]
@@ -87,7 +87,7 @@ def _perpendiculars(b, d):
     return p, b.vmath("CROSS_PRODUCT", d, p)
 
 
-def _cone_outputs(b, group, gout, frame, axis, half_angle, radiance, jitter, brdf, distance):
+def _cone_outputs(b, group, gout, frame, axis, half_angle, sin_half, radiance, jitter, brdf, distance):
     """Link a cone light's outputs (``precompute.light_sources.ConeLight``).
 
     Light: a direction drawn uniformly over the cone (ξ from ``Jitter``), density 1/(2π(1 − cos a));
@@ -114,7 +114,6 @@ def _cone_outputs(b, group, gout, frame, axis, half_angle, radiance, jitter, brd
     group.links.new(radiance, gout.inputs["Radiance"])
     group.links.new(hit, gout.inputs["Hit"])
     group.links.new(b.math("MULTIPLY", density, hit), gout.inputs["Hit Density"])
-    sin_half = b.math("SINE", half_angle)
     group.links.new(b.math("MULTIPLY", radiance, b.math("MULTIPLY", b.math("MULTIPLY", sin_half, sin_half), math.pi)),
                     gout.inputs["Irradiance"])
     group.links.new(b.vmath("SCALE", drawn, scale=distance), gout.inputs["Shadow Ray"])
@@ -137,7 +136,7 @@ def sun_group():
     half = b.math("MAXIMUM", b.math("MULTIPLY", b.math("MINIMUM", angle, 3.0), 0.5), 1e-6)
     sin_half = b.math("SINE", half)
     radiance = b.math("DIVIDE", power, b.math("MULTIPLY", b.math("MULTIPLY", sin_half, sin_half), math.pi))
-    _cone_outputs(b, group, gout, (t, bt, n), axis, half, radiance, jitter, brdf, contract.FAR_DISTANCE)
+    _cone_outputs(b, group, gout, (t, bt, n), axis, half, sin_half, radiance, jitter, brdf, contract.FAR_DISTANCE)
     return group
 
 
@@ -163,7 +162,8 @@ def sphere_group():
     # The sphere's radiance P/(4π r²·π), whatever the distance; a radius of 0 is a point of
     # intensity P/(4π), which a sphere of radius 1e-6 d and the same irradiance stands for.
     r = b.math("MAXIMUM", radius, b.math("MULTIPLY", distance, 1e-6))
-    half = b.math("ARCSINE", b.math("MINIMUM", b.math("DIVIDE", r, distance), 0.999))
+    sin_half = b.math("MINIMUM", b.math("DIVIDE", r, distance), 0.999)
+    half = b.math("ARCSINE", sin_half)
     # Without normalize, Cycles divides by 1 instead of the sphere area 4πr² (4 at r = 0).
     area = b.select(b.math("GREATER_THAN", radius, 0.0), b.math("MULTIPLY", b.math("MULTIPLY", radius, radius),
                                                                 4.0 * math.pi), 4.0)
@@ -180,7 +180,7 @@ def sphere_group():
     ramp = b.math("DIVIDE", b.math("SUBTRACT", z, cos_half), width, clamp=True)
     smooth = b.math("MULTIPLY", b.math("MULTIPLY", ramp, ramp), b.math("MULTIPLY_ADD", ramp, -2.0, 3.0))
     radiance = b.math("MULTIPLY", radiance, b.select(is_spot, smooth, 1.0))
-    _cone_outputs(b, group, gout, (t, bt, n), axis, half, radiance, jitter, brdf, distance)
+    _cone_outputs(b, group, gout, (t, bt, n), axis, half, sin_half, radiance, jitter, brdf, distance)
     return group
 
 
