@@ -48,8 +48,20 @@ class BakeError(Exception):
 
 #: What a refusal calls each setting: the panel's labels (the batch command names its flags instead).
 LABELS = {"filepath": "Scan File", "pixel_size_um": "Pixel Size", "height_um": "Height Range",
-          "builtin_size_px": "Structure Samples", "max_L": "Tables to Bake", "resolution": "Table Resolution",
+          "builtin_size_px": "Structure Samples", "max_L": "Highest Quality", "resolution": "Table Resolution",
           "illuminant": "Light Spectrum"}
+
+#: Height Range of a new material (µm): the Sunbeam snake's measured scales.
+DEFAULT_HEIGHT_UM = 0.44
+#: The measured snake skins of Dhillon et al. 2014 by a word of their file names: (name, pixel size µm,
+#: height range µm). Their 8-bit images record no scale; these are the values the measurements give.
+SKIN_PRESETS = {
+    "xenopeltis_unicolor": ("Sunbeam Snake", 0.1, 0.44),
+    "elaphe_guttata": ("Corn Snake", 0.1, 0.375),
+}
+#: A pixel size that resolves every angle from this wavelength up (µm, λ = 4·dx) is only noted,
+#: not warned about: the deepest violet fades at the widest angles, which no one sees.
+VIOLET_NOTE_UM = 0.45
 
 
 @dataclass(frozen=True)
@@ -60,7 +72,7 @@ class BakeSettings:
     filepath: str = ""
     override_units: bool = False
     pixel_size_um: float = 0.1
-    height_um: float = 0.3
+    height_um: float = DEFAULT_HEIGHT_UM
     builtin_size_px: int = 256
     method: str = 'CHEBYSHEV'
     max_L: int = 4
@@ -227,9 +239,33 @@ def bake_settings(s) -> BakeSettings:
     )
 
 
+def skin_preset(path: str) -> tuple[str, float, float] | None:
+    """(name, pixel size µm, height range µm) of a measured snake skin's scan file, or None."""
+    stem = os.path.basename(path).lower()
+    return next((preset for word, preset in SKIN_PRESETS.items() if word in stem), None)
+
+
+def violet_note(pixel_size_um: float) -> str:
+    """One informational line for pixels that resolve every angle only from 4·dx on, when that is violet."""
+    from_um = 4.0 * pixel_size_um
+    if from_um <= hf.NYQUIST_LAMBDA_MIN_UM or from_um > VIOLET_NOTE_UM:
+        return ""
+    return f"{pixel_size_um:.3g} µm pixels: violet below {from_um * 1e3:.0f} nm fades at the widest angles"
+
+
+def split_notes(field: hf.HeightField, messages: list[str]) -> tuple[list[str], list[str]]:
+    """(warnings, notes): the "too coarse for visible light" warning becomes :func:`violet_note`
+    where only the deepest violet is lost."""
+    note = violet_note(field.pixel_size_um)
+    if not note:
+        return messages, []
+    return [m for m in messages if "too coarse for visible light" not in m], [note]
+
+
 def load_field(settings: BakeSettings, names: dict = LABELS) -> tuple[hf.HeightField, list[str]]:
     """The height field and any plausibility warnings, after :func:`check_settings` (raises BakeError naming
-    the setting or the file)."""
+    the setting or the file). A pixel size that loses only the deepest violet is no warning
+    (:func:`split_notes`)."""
     scales = check_settings(settings, names)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", hf.HeightFieldWarning)
@@ -245,7 +281,7 @@ def load_field(settings: BakeSettings, names: dict = LABELS) -> tuple[hf.HeightF
         except (OSError, ValueError) as exc:  # anything a reader lets through still names the file
             raise BakeError(f"{settings.filepath or 'built-in field'}: {exc}") from exc
     messages = [str(w.message) for w in caught if issubclass(w.category, hf.HeightFieldWarning)]
-    return field, messages
+    return field, split_notes(field, messages)[0]
 
 
 def compute_tables(settings: BakeSettings, field: hf.HeightField,
@@ -283,6 +319,8 @@ class BakeJob:
     settings: BakeSettings
     field: hf.HeightField
     warnings: list[str] = dataclass_field(default_factory=list)
+    #: informational lines for the panel (:func:`violet_note`), not warnings
+    notes: list[str] = dataclass_field(default_factory=list)
     state: str = 'PENDING'  # PENDING, RUNNING, DONE, FAILED, CANCELLED
     fraction: float = 0.0
     message: str = ""
@@ -377,8 +415,9 @@ def new_job(material: bpy.types.Material, scene=None, samples=None) -> BakeJob:
     field, messages = load_field(settings)
     if settings.domain == 'SCENE' and settings.method == 'CHEBYSHEV':
         settings = replace(settings, scene_fit=scene_fit(material, scene, samples))
+    note = violet_note(field.pixel_size_um)
     return BakeJob(material.name, material.session_uid, settings, field, warnings=messages,
-                   pick_L=bool(material.chebdiff.auto_L))
+                   notes=[note] if note else [], pick_L=bool(material.chebdiff.auto_L))
 
 
 # ---------------------------------------------------------------------------------------
@@ -518,13 +557,17 @@ def finish_job(material: bpy.types.Material | None, job: BakeJob) -> tuple[str, 
         s.status = 'FAILED' if s.status != 'DONE' else 'DONE'
         s.last_error = job.error or "bake failed"
         return 'ERROR', f"bake of {material.name!r} failed: {s.last_error}"
+    previous_warning = s.last_warning
+    s.last_warning = ""  # what this bake warns about replaces the last bake's warnings
     try:
         apply_tables(material, job.tables, pick_L=job.pick_L or bool(s.auto_L))
     except Exception as exc:
         traceback.print_exc()
+        s.last_warning = previous_warning
         s.last_error = f"storing the tables failed: {type(exc).__name__}: {exc}"
         return 'ERROR', f"storing the tables of {material.name!r} failed; previous tables kept: {exc}"
     s.bake_seconds = job.seconds
+    s.last_note = "; ".join(job.notes)
     s.last_warning = "; ".join(dict.fromkeys(job.warnings + [p for p in s.last_warning.split("; ") if p]))
     message = (f"baked {job.tables.count} {job.tables.method} tables at {job.tables.grid.size}² "
                f"for {material.name!r} in {job.seconds:.1f} s")

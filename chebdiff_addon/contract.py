@@ -22,6 +22,10 @@ GROUP_PROPERTY = "chebdiff_group"
 VERSION_PROPERTY = "chebdiff_version"
 #: Custom property (JSON) on a Diffraction Screen material: its patch, beam and tables.
 SCREEN_PROPERTY = "chebdiff_screen"
+#: Custom property (JSON) on a material's group node: what the add-on did to the shader it adds
+#: to (the link it made into the group's Normal, the base's specular level it set to 0), so
+#: that the normal keeps following the base and Remove restores the base.
+BASE_PROPERTY = "chebdiff_base"
 
 #: Table images: ``chebdiff.<material>.T00`` … (the tables), ``….domain`` (per-texel w interval),
 #: ``….rows``, ``….columns``, ``….pdf`` (the BRDF's importance sampling).

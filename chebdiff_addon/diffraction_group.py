@@ -5,7 +5,7 @@ Interface (what artists connect; documented in the README):
 - inputs: ``Normal`` (unconnected: the shading normal), ``Tangent`` (the nanostructure's
   +x direction, usually a UV map's tangent; unconnected: the Geometry node's tangent),
   ``Strength`` (× the physical brightness, default 1), ``Mask`` (0…1, blends the term
-  off), ``F0`` (Fresnel reflectance at normal incidence), ``Orientation`` (rotation of the
+  off), ``Reflectance`` (F0, Fresnel reflectance at normal incidence), ``Orientation`` (rotation of the
   nanostructure about the normal);
 - outputs: ``Shader`` (an emission to add to the material's base layer: seen by camera and
   glossy rays, not by diffuse rays, never sampled as a light) and ``Colour`` (the same
@@ -34,12 +34,23 @@ import bpy
 from . import colour, contract, light_samples, lights, nodes, osl_group, table_lookup
 
 INPUTS = [
-    ("Normal", "NodeSocketVector", (0.0, 0.0, 0.0), {"hide_value": True}),
-    ("Tangent", "NodeSocketVector", (0.0, 0.0, 0.0), {"hide_value": True}),
-    ("Strength", "NodeSocketFloat", contract.DEFAULT_STRENGTH, {"min_value": 0.0}),
-    ("Mask", "NodeSocketFloat", 1.0, {"min_value": 0.0, "max_value": 1.0, "subtype": "FACTOR"}),
-    ("F0", "NodeSocketFloat", contract.DEFAULT_SKIN_F0, {"min_value": 0.0, "max_value": 1.0}),
-    ("Orientation", "NodeSocketFloat", 0.0, {"subtype": "ANGLE"}),
+    ("Normal", "NodeSocketVector", (0.0, 0.0, 0.0),
+     {"hide_value": True, "description": "Surface normal (link the base's Bump or Normal Map here); "
+                                          "unlinked: the shading normal"}),
+    ("Tangent", "NodeSocketVector", (0.0, 0.0, 0.0),
+     {"hide_value": True, "description": "Direction the height field's x axis follows on the surface, "
+                                          "usually a UV map's tangent; unlinked: the surface's own tangent"}),
+    ("Strength", "NodeSocketFloat", contract.DEFAULT_STRENGTH,
+     {"min_value": 0.0, "description": "Brightness of the diffraction colours (1: as bright as the real "
+                                       "surface)"}),
+    ("Mask", "NodeSocketFloat", 1.0,
+     {"min_value": 0.0, "max_value": 1.0, "subtype": "FACTOR",
+      "description": "Where the diffraction shows: 1 everywhere, 0 nowhere (link a texture to paint it)"}),
+    ("Reflectance", "NodeSocketFloat", contract.DEFAULT_SKIN_F0,
+     {"min_value": 0.0, "max_value": 1.0, "description": "Share of light the surface reflects straight back "
+                                                         "(0.045 for snake scales and insect wings)"}),
+    ("Orientation", "NodeSocketFloat", 0.0,
+     {"subtype": "ANGLE", "description": "Rotation of the nanostructure about the surface normal"}),
 ]
 OUTPUTS = [("Shader", "NodeSocketShader"), ("Colour", "NodeSocketColor")]
 
@@ -128,7 +139,7 @@ class _Term:
         self.b, self.gin, self.tables, self.mode = b, gin, tables, mode
         self.t, self.bt, self.n, self.position, view_world = _frame(b, gin)
         self.view = b.local(view_world, self.t, self.bt, self.n)
-        self.f0 = gin.outputs["F0"]
+        self.f0 = gin.outputs["Reflectance"]
         self.pairs = pairs
         self._groups: dict[str, object] = {}
         self._draws = None

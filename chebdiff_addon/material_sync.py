@@ -4,8 +4,9 @@ After any depsgraph update the build record each diffraction material of the sce
 use is recomputed (:func:`.material.desired_record`: the tables, L, the render path of the
 engine and shading system, the lights the render uses and their layouts); only when one
 differs from what was built is its group rebuilt. So adding, deleting, hiding, retyping or
-reshaping a light, switching Cycles ↔ EEVEE or toggling OSL takes effect at once, while a
-moved or re-coloured light only changes driven values. Nothing runs during a render. A
+reshaping a light, switching Cycles ↔ EEVEE or toggling OSL takes effect at once, and so does a
+new Bump or Normal Map on the base (the group's Normal follows it), while a moved or re-coloured
+light only changes driven values. Nothing runs during a render. A
 changed world is captured again by a timer (capturing renders, which a handler must not).
 """
 from __future__ import annotations
@@ -30,7 +31,7 @@ def scene_state(scene) -> str:
     """A text that changes exactly when a diffraction material of ``scene`` needs a rebuild."""
     records = []
     for skin in material.scene_skins(scene):
-        records.append([skin.name_full, material.desired_record(skin, scene)[0]])
+        records.append([skin.name_full, material.desired_record(skin, scene)[0], material.normal_state(skin)])
     records.append(["screens", screen.scene_screens_state(scene)])
     return json.dumps(records, sort_keys=True, default=str)
 

@@ -17,7 +17,9 @@
 - ``chebdiff.add_to_material``: "Add Diffraction to Material": the diffraction group added to
   an existing material, whose nodes stay as they are.
 - ``chebdiff.load_tables``: use tables from an .exr written by ``python -m precompute bake``.
-- ``chebdiff.remove_skin``: take the skin off the selected objects (and delete unused data).
+- ``chebdiff.use_skin_preset``: the measured scales of a snake skin's scan (``bake_job.SKIN_PRESETS``).
+- ``chebdiff.remove_skin``: take the diffraction off the selected objects' materials: an untouched
+  Diffraction Skin goes whole, any other material keeps everything but what the add-on added.
 """
 from __future__ import annotations
 
@@ -104,7 +106,30 @@ class CHEBDIFF_OT_import_heightfield(bpy.types.Operator, ImportHelper):
         settings.filepath = self.filepath
         settings.source = 'FILE'
         settings.last_error = ""
-        self.report({'INFO'}, f"height field {os.path.basename(path)} set on {material.name!r}: {units}bake to use it")
+        preset = bake_job.skin_preset(path)
+        offer = f" (the {preset[0]} preset sets its measured scales)" if preset else ""
+        self.report({'INFO'}, f"height field {os.path.basename(path)} set on {material.name!r}: {units}bake to "
+                              f"use it{offer}")
+        return {'FINISHED'}
+
+
+class CHEBDIFF_OT_use_skin_preset(bpy.types.Operator):
+    """Use the measured pixel size and height range of this snake skin's scan"""
+
+    bl_idname = "chebdiff.use_skin_preset"
+    bl_label = "Use Measured Scales"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    material: StringProperty(name="Material", default="", options={'SKIP_SAVE'})
+
+    def execute(self, context):
+        material = target_material(context, self.material)
+        preset = bake_job.skin_preset(material.chebdiff.filepath) if material is not None else None
+        if preset is None:
+            self.report({'ERROR'}, "the scan file is not one of the measured snake skins")
+            return {'CANCELLED'}
+        material.chebdiff.pixel_size_um, material.chebdiff.height_um = preset[1:]
+        self.report({'INFO'}, f"{preset[0]}: {preset[1]:g} µm pixels, {preset[2]:g} µm height range; bake to use them")
         return {'FINISHED'}
 
 
@@ -219,9 +244,8 @@ class CHEBDIFF_OT_bake(_ModalBake, bpy.types.Operator):
 
 
 class CHEBDIFF_OT_fit_to_scene(_ModalBake, bpy.types.Operator):
-    """Analyse the scene's cameras, lights and objects over the frame range and bake tables fitted to the
-    directions they produce (cropped extent, finer texels, per-texel w range); then use the smallest L
-    that meets the error tolerance"""
+    """Bake only the angles the scene's cameras, lights and objects produce over the frame range (less memory, \
+sharper colours), then use the lowest Quality that meets the error tolerance"""
 
     bl_idname = "chebdiff.fit_to_scene"
     bl_label = "Fit Tables to Scene"
@@ -305,8 +329,8 @@ class CHEBDIFF_OT_check_coverage(bpy.types.Operator):
 
 
 class CHEBDIFF_OT_add_lab_setup(bpy.types.Operator):
-    """Add the paper's Figure 1 lab setup at the 3D cursor: a patch carrying this material's nanostructure,
-    a beam (sun) lighting it and a screen above it showing the diffraction pattern"""
+    """Add a lab setup at the 3D cursor: a patch of this material's nanostructure, a beam lighting it and a \
+screen above it showing its diffraction pattern"""
 
     bl_idname = "chebdiff.add_lab_setup"
     bl_label = "Add Diffraction Screen (Lab Setup)"
@@ -425,8 +449,8 @@ def _finish_skin(op, context, material, objects, bake: bool):
 
 
 class CHEBDIFF_OT_add_to_material(bpy.types.Operator):
-    """Add the diffraction term to the active material: its own nodes stay, the diffraction group's Shader is
-    added to what reaches its Surface output (baking the tables first if needed)"""
+    """Add the diffraction colours to the active material: its nodes stay, its base shader's specular goes to 0 \
+(the diffraction holds it) and the diffraction follows its normal"""
 
     bl_idname = "chebdiff.add_to_material"
     bl_label = "Add Diffraction to Material"
@@ -449,7 +473,7 @@ class CHEBDIFF_OT_add_to_material(bpy.types.Operator):
 
 
 class CHEBDIFF_OT_load_tables(bpy.types.Operator, ImportHelper):
-    """Use tables from an OpenEXR table file (made by python -m precompute bake)"""
+    """Use tables from an OpenEXR table file (made by the command line's bake)"""
 
     bl_idname = "chebdiff.load_tables"
     bl_label = "Load Tables"
@@ -498,46 +522,48 @@ class CHEBDIFF_OT_load_tables(bpy.types.Operator, ImportHelper):
 
 
 class CHEBDIFF_OT_remove_skin(bpy.types.Operator):
-    """Remove the diffraction material from the selected objects"""
+    """Take the diffraction off the selected objects' materials: only what it added goes, the material's own \
+nodes, links and values stay"""
 
     bl_idname = "chebdiff.remove_skin"
-    bl_label = "Remove Diffraction Skin"
+    bl_label = "Remove Diffraction"
     bl_options = {'REGISTER', 'UNDO'}
 
     delete_unused: BoolProperty(name="Delete Unused", default=True,
-                                description="Delete the material and its table images once no object uses it")
+                                description="Delete an untouched Diffraction Skin material once no object uses it")
 
     @classmethod
     def poll(cls, context):
         return bool(selected_shadeable(context))
 
     def execute(self, context):
-        removed = set()
+        whole, taken_out = set(), set()
         for obj in selected_shadeable(context):
             for slot in obj.material_slots:
                 material = slot.material
-                if material is not None and (contract.TABLES_PROPERTY in material
-                                             or material.chebdiff.status != 'NONE'
-                                             or material.name.startswith(bake_job.DEFAULT_MATERIAL_NAME)):
-                    removed.add(material.name)
+                if material is None or not (skin.is_skin(material) or contract.TABLES_PROPERTY in material):
+                    continue
+                if material.name in bake_job.ACTIVE_JOBS:
+                    self.report({'WARNING'}, f"{material.name!r} is baking: cancel the bake first")
+                    continue
+                if skin.is_untouched_skin(material):  # nothing of the artist's in it: the material goes
+                    whole.add(material.name)
                     slot.material = None
-        deleted = 0
-        if self.delete_unused:
-            for name in sorted(removed):
-                material = bpy.data.materials.get(name)
-                if material is not None and material.users == 0 and name not in bake_job.ACTIVE_JOBS:
-                    table_images.remove_material_images(material)
-                    bpy.data.materials.remove(material)
-                    deleted += 1
-        if not removed:
-            self.report({'WARNING'}, "no diffraction skin on the selected objects")
+                elif material.name not in taken_out:
+                    taken_out.add(material.name)
+                    skin.take_out(material)
+        deleted = {name for name in whole if self.delete_unused and skin.delete_if_unused(name)}
+        if not whole and not taken_out:
+            self.report({'WARNING'}, "no diffraction on the selected objects")
             return {'CANCELLED'}
-        self.report({'INFO'}, f"removed {', '.join(sorted(removed))}" + (f" (deleted {deleted})" if deleted else ""))
+        self.report({'INFO'}, f"diffraction removed: {', '.join(sorted(whole | taken_out))}"
+                              + (f" (deleted {', '.join(sorted(deleted))})" if deleted else ""))
         return {'FINISHED'}
 
 
 CLASSES = (
     CHEBDIFF_OT_import_heightfield,
+    CHEBDIFF_OT_use_skin_preset,
     CHEBDIFF_OT_bake,
     CHEBDIFF_OT_fit_to_scene,
     CHEBDIFF_OT_check_coverage,

@@ -158,7 +158,7 @@ class _Builder:
     def term(self, light, coordinate, pdf_coordinate=None, weighting=(), label=None):
         """The term script for direction ``light``: its Lookup, Density, XYZ and RGB outputs."""
         meta = self.meta
-        inputs = [("Light", light), ("View", self.view), ("F0", self.gin.outputs["F0"]),
+        inputs = [("Light", light), ("View", self.view), ("F0", self.gin.outputs["Reflectance"]),
                   ("Physical", int(meta["units"] == "physical")), ("Sum", self.series(light, coordinate)),
                   ("HemisphereShare", float(meta["hemisphere_share"])), ("GridExtent", float(meta["grid_extent"]))]
         if pdf_coordinate is not None:

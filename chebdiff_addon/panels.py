@@ -43,6 +43,10 @@ def draw_nanostructure(layout, s, material) -> None:
         info = bake_job.file_units_text(s)  # which scales come from the file, which from the settings
         if info:
             _note(box, info, 'DRIVER_DISTANCE')
+        preset = bake_job.skin_preset(s.filepath)
+        if preset is not None and (abs(s.pixel_size_um - preset[1]) > 1e-6 or abs(s.height_um - preset[2]) > 1e-6):
+            box.operator("chebdiff.use_skin_preset", text=f"Use the {preset[0]}'s Measured Scales",
+                         icon='PRESET').material = material.name
         box.prop(s, "override_units")
         col = box.column(align=True)
         for prop, applies in zip(("pixel_size_um", "height_um"), bake_job.settings_in_use(s), strict=True):
@@ -66,7 +70,10 @@ def draw_appearance(layout, context, s, material) -> None:
     box.prop(s, "base_color")
     obj = getattr(context, "active_object", None)
     if obj is not None and obj.type == 'MESH':
-        box.prop_search(s, "uv_map", obj.data, "uv_layers", icon='GROUP_UVS')
+        if len(obj.data.uv_layers) == 0:
+            _note(box, "No UV map: the structure's direction is arbitrary (UV > Unwrap)", 'ERROR')
+        else:
+            box.prop_search(s, "uv_map", obj.data, "uv_layers", icon='GROUP_UVS')
         warning = uv_check.warning(obj)
         if warning:
             _note(box, warning, 'ERROR')
@@ -98,8 +105,10 @@ def draw_quality(layout, s, material, record, running: bool) -> None:
         error = errors[L - 1]
         meets = error <= s.error_tolerance
         box.label(text=f"Estimated error {error:.1%} of the brightest reflection",
-                  icon='CHECKMARK' if meets or not s.auto_L else 'ERROR')
-    if s.auto_L:
+                  icon='CHECKMARK' if meets else ('ERROR' if s.auto_L else 'INFO'))
+        if not meets and not s.auto_L:
+            box.label(text=f"Above the {s.error_tolerance:.1%} tolerance: raise Quality or use Auto")
+    if s.auto_L or record is not None:
         box.prop(s, "error_tolerance")
     box.prop(s, "resolution")
     if record is not None:
@@ -117,12 +126,14 @@ def draw_quality(layout, s, material, record, running: bool) -> None:
     if record is None:
         box.label(text="Not baked yet" if s.status == 'NONE' else "No tables", icon='INFO')
     elif s.bake_seconds:
-        box.label(text=f"Baked {int(record['L'])} tables, {int(record['grid_size'])}² texels, "
+        box.label(text=f"Baked up to Quality {int(record['L'])}, {int(record['grid_size'])}² texels, "
                        f"in {s.bake_seconds:.1f} s", icon='CHECKMARK')
     if s.last_error:
         _note(box, s.last_error, 'ERROR')
     if s.last_warning:
-        _note(box, s.last_warning, 'INFO')
+        _note(box, s.last_warning, 'ERROR')
+    if s.last_note:
+        _note(box, s.last_note, 'INFO')
 
 
 def draw_diffraction(layout, context, material) -> None:
@@ -166,13 +177,14 @@ def draw_advanced(layout, context, material) -> None:
         tiles = record.get("meta", {}).get("tiles", {})
         if tiles.get("mode") == "ensemble":
             width_um, height_um = tiles["size_um"]
-            col.label(text=f"Baked as {tiles['count']} tiles of {width_um:.3g} × {height_um:.3g} µm")
+            col.label(text=f"Averaged over {tiles['count']} patches of {width_um:.3g} × {height_um:.3g} µm")
         L = max(1, min(s.L, int(record.get("L", s.L))))
         memory = bake_job.table_memory(record, L)
         col.label(text=f"Table data: {bake_job.format_bytes(memory['float32'])} float32, "
                        f"{bake_job.format_bytes(memory['float16'])} float16")
         if record.get("method") == "taylor" and record.get("meta", {}).get("digits_lost") is not None:
-            col.label(text=f"The Taylor sum loses about {float(record['meta']['digits_lost']):.1f} digits")
+            col.label(text=f"The Taylor sum loses about {float(record['meta']['digits_lost']):.1f} digits "
+                           "of precision")
     draw_scene_fit(layout.box(), s, material, record, material.name in bake_job.ACTIVE_JOBS)
 
 

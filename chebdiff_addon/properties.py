@@ -4,10 +4,11 @@
 nanostructure, the method, table counts and resolution, the light spectrum), what the
 material's nodes read (strength, F0, orientation, pigment, UV map, quality L, soft-light
 samples) and the outcome of the last bake. ``scene.chebdiff`` holds the viewport preview
-switch. Changing a shading setting updates the material's own node values
-(:func:`.material.update_values`), changing one that shapes the nodes (L, soft-light
-samples) rebuilds the inside of its diffraction group (:func:`.material.refresh`);
-editing a setting never raises.
+switch. Strength, Reflectance and Orientation are the group node's own input values
+(:data:`.material.NODE_SETTINGS`): the panel shows what is typed on the node and a rebake
+keeps it. Changing the UV map updates the owned tangent node (:func:`.material.update_values`),
+changing a setting that shapes the nodes (L, soft-light samples) rebuilds the inside of its
+diffraction group (:func:`.material.refresh`); editing a setting never raises.
 
 Lengths of the nanostructure are in micrometres, independent of the scene's unit system:
 a structure's pixel size is a physical constant whatever scale the scene is modelled at,
@@ -24,6 +25,9 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProp
 from ..precompute import validation
 from . import bake_job, contract, material as skin, viewport
 
+#: Base Color of a new skin: a snake's dark pigment (linear reflectance), under the diffraction colours.
+DEFAULT_PIGMENT = (0.008, 0.008, 0.008)
+
 
 def _is_skin(self) -> bool:
     material = self.id_data
@@ -36,6 +40,23 @@ def _values_update(self, context):
             skin.update_values(self.id_data)
         except Exception as exc:  # editing a setting never raises
             print(f"chebdiff: material update skipped: {exc}")
+
+
+def _node_setting(setting: str, **options):
+    """A FloatProperty that is the group node's input value (:func:`.material.setting_value`)."""
+    def get(self):
+        try:
+            return skin.setting_value(self, setting)
+        except Exception:  # a panel's draw never raises
+            return float(options["default"])
+
+    def set(self, value):
+        try:
+            skin.set_setting_value(self, setting, value)
+        except Exception as exc:  # editing a setting never raises
+            print(f"chebdiff: {setting} not written to the node: {exc}")
+
+    return FloatProperty(get=get, set=set, **options)
 
 
 def _structure_update(self, context):
@@ -119,7 +140,8 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
         description="Height of an 8- or 16-bit image's full scale (white), or the range other heights are rescaled "
                     "to, in micrometres (µm); a scan file's own height units are used instead unless Override Units "
                     "is on",
-        default=0.3, min=0.0, max=validation.MAX_HEIGHT_RANGE_UM, soft_max=2.0, precision=4, step=1,
+        default=bake_job.DEFAULT_HEIGHT_UM, min=0.0, max=validation.MAX_HEIGHT_RANGE_UM, soft_max=2.0,
+        precision=4, step=1,
     )
     builtin_size_px: IntProperty(
         name="Structure Samples", description="Side of the built-in nanostructure in pixels (more: a larger patch)",
@@ -138,8 +160,9 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
         default='CHEBYSHEV',
     )
     max_L: IntProperty(
-        name="Tables to Bake",
-        description="How many tables one bake keeps (Chebyshev: at most 8; Taylor: odd); Quality uses up to this",
+        name="Highest Quality",
+        description="The highest Quality a bake prepares (each step is one more texture per light; Chebyshev: "
+                    "at most 8, Taylor: odd): more takes longer to bake and more memory",
         default=4, min=1, max=199, soft_max=8,
     )
     resolution: IntProperty(
@@ -175,10 +198,10 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
     illuminant_path: StringProperty(name="Spectrum File", description="CSV of 'wavelength nm, value' rows",
                                     subtype='FILE_PATH', default="")
     tiles: IntProperty(
-        name="Coherence Tiles",
+        name="Sparkle Smoothing",
         description="For a scan much larger than the patch light stays coherent over: 0 = automatic, "
-                    "1 = the whole scan as one patch, N = the colours of N overlapping tiles across the scan "
-                    "averaged (less speckle, a smoother sheen)",
+                    "1 = the whole scan as one patch, N = the colours of N overlapping patches across the scan "
+                    "averaged (less sparkle, a smoother sheen)",
         default=0, min=0, max=256, soft_max=16,
     )
     # --- scene fit (angle range This Scene) -------------------------------------------
@@ -197,9 +220,9 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
     scene_frustum: BoolProperty(name="Camera View Only", description="Keep only surface points the camera sees",
                                 default=True)
     scene_grid_exponent: FloatProperty(
-        name="Texel Spacing",
-        description="Spacing of the fitted tables' texels, u = E·(i/N)^p: 5, as in the paper, crowds texels at the "
-                    "mirror direction; 2 spreads them over the fitted range",
+        name="Detail Near the Mirror",
+        description="How strongly the fitted tables crowd their detail around the mirror direction: 5, as in "
+                    "the paper, keeps most of it there; 2 spreads it evenly over the angles the scene uses",
         default=2.0, min=1.0, max=8.0,
     )
     scene_check_on_frame_change: BoolProperty(
@@ -215,8 +238,8 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
     # --- the material ----------------------------------------------------------------
     L: IntProperty(
         name="Quality",
-        description="Tables the shader sums: more is more accurate and slower (the estimated error is shown "
-                    "beside it); at most Tables to Bake",
+        description="How closely the colours follow the exact ones: each step adds one texture lookup per light "
+                    "(slower); the estimated error is shown below; at most the Highest Quality baked",
         default=2, min=1, max=199, soft_max=8, update=_L_update,
     )
     auto_L: BoolProperty(
@@ -231,25 +254,28 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
         default=0.02, min=1e-6, max=1.0, soft_min=1e-4, soft_max=0.2, precision=4, step=0.1, subtype='FACTOR',
         update=_auto_L_update,
     )
-    strength: FloatProperty(
-        name="Strength",
+    strength: _node_setting(
+        "strength", name="Strength",
         description="Multiplies the physical brightness of the diffraction colours (1: energy-conserving, as a "
-                    "real surface of this reflectance)",
-        default=contract.DEFAULT_STRENGTH, min=0.0, soft_max=10.0, update=_values_update,
+                    "real surface of this reflectance); the diffraction node's Strength",
+        default=contract.DEFAULT_STRENGTH, min=0.0, soft_max=10.0,
     )
-    f0: FloatProperty(
-        name="Reflectance",
-        description="Fresnel reflectance at normal incidence (F0): 0.045 for keratin (snake scales) or chitin "
-                    "(insect wings), 0.04 for most plastics",
-        default=contract.DEFAULT_SKIN_F0, min=0.001, max=1.0, precision=3, update=_values_update,
+    f0: _node_setting(
+        "f0", name="Reflectance",
+        description="Share of light reflected straight back (the Fresnel reflectance at normal incidence, F0): "
+                    "0.045 for keratin (snake scales) or chitin (insect wings), 0.04 for most plastics",
+        default=contract.DEFAULT_SKIN_F0, min=0.001, max=1.0, precision=3,
     )
-    orientation_deg: FloatProperty(
-        name="Orientation", description="Rotation of the nanostructure about the surface normal, in degrees",
-        default=0.0, soft_min=-180.0, soft_max=180.0, update=_values_update,
+    orientation_deg: _node_setting(
+        "orientation_deg", name="Orientation",
+        description="Rotation of the nanostructure about the surface normal, in degrees",
+        default=0.0, soft_min=-180.0, soft_max=180.0,
     )
     base_color: FloatVectorProperty(
-        name="Pigment", description="Colour of the skin's pigment under the diffraction layer (the base's colour)",
-        subtype='COLOR', size=3, min=0.0, max=1.0, default=(0.02, 0.02, 0.02), update=_base_colour_update,
+        name="Base Color",
+        description="Colour of the skin's pigment under the diffraction layer (the base's Base Color; a snake's "
+                    "is nearly black)",
+        subtype='COLOR', size=3, min=0.0, max=1.0, default=DEFAULT_PIGMENT, update=_base_colour_update,
     )
     uv_map: StringProperty(
         name="UV Map", description="UV map whose U direction orients the nanostructure (empty: the active one)",
@@ -273,6 +299,8 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
     last_error: StringProperty(name="Last Error", description="Why the last bake or load failed", default="")
     last_warning: StringProperty(name="Last Warning", description="What the last bake or build warned about",
                                  default="")
+    last_note: StringProperty(name="Last Note", description="What the last bake noted, for information",
+                              default="")
     bake_seconds: FloatProperty(name="Bake Time", description="Seconds the last bake took", default=0.0)
     error_by_L_json: StringProperty(
         name="Estimated Error by Quality", default="",

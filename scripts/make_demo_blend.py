@@ -270,7 +270,6 @@ def build_snake_scene(pkg, scene, resolution: int, max_L: int, L: int, field_siz
     s.method = "CHEBYSHEV"
     s.max_L = max_L
     s.resolution = resolution
-    s.base_color = (0.03, 0.022, 0.015)
     if bake:
         bake_job = submodule(pkg, "chebdiff_addon.bake_job")
         start = time.perf_counter()
@@ -279,17 +278,7 @@ def build_snake_scene(pkg, scene, resolution: int, max_L: int, L: int, field_siz
         if level == "ERROR":
             raise RuntimeError(message)
         s.L = L
-        tone_down_base(material)
     return snake, material, light, camera
-
-
-def tone_down_base(material) -> None:
-    """A less glossy pigment layer so the diffraction colours dominate the sheen."""
-    base = material.node_tree.nodes.get("chebdiff Base")
-    if base is not None:
-        base.inputs["Roughness"].default_value = 0.55
-        if "Specular IOR Level" in base.inputs:
-            base.inputs["Specular IOR Level"].default_value = 0.15
 
 
 def build_lab_scene(pkg, lab, skin):

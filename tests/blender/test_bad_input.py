@@ -247,8 +247,8 @@ def _bake_refused(bpy, material, fragments):
     ({"illuminant": 'FILE', "illuminant_path": ""}, ["Light Spectrum '': give E, D65, A or a 'nm, value' CSV"]),
     ({"source": 'FILE', "filepath": "{missing.png}"}, ["missing.png: file not found"]),
     ({"source": 'FILE', "filepath": ""}, ["Scan File: no height-field file chosen"]),
-    ({"method": 'TAYLOR', "max_L": 2}, ["Tables to Bake 2: Taylor (Method B) tables come as 2N+1"]),
-    ({"max_L": 9}, ["Tables to Bake 9: a chebyshev bake keeps 1–8 tables"]),
+    ({"method": 'TAYLOR', "max_L": 2}, ["Highest Quality 2: Taylor (Method B) tables come as 2N+1"]),
+    ({"max_L": 9}, ["Highest Quality 9: a chebyshev bake keeps 1–8 tables"]),
 ])
 def test_bake_refuses_bad_settings_up_front(settings, fragments, baked, bpy_module, inputs):
     bpy = bpy_module
@@ -271,7 +271,7 @@ def test_fit_to_scene_refuses_before_the_analysis_and_restores_its_settings(bake
     before = _state(bpy, material)
     with pytest.raises(RuntimeError, match="overflow.csv: spectral power"):
         bpy.ops.chebdiff.fit_to_scene(material=material.name)
-    _assert_unchanged(bpy, material, before)  # method, Tables to Bake and Angle Range as they were
+    _assert_unchanged(bpy, material, before)  # method, Highest Quality and Angle Range as they were
 
 
 def test_import_heightfield_refuses_a_bad_file(baked, bpy_module, inputs):
@@ -354,7 +354,8 @@ def test_load_tables_onto_selected_objects_creates_nothing_on_failure(empty_scen
 # --------------------------------------------------------------------------- a file's own units
 
 def test_gsf_units_are_the_files_unless_overridden(empty_scene, bpy_module, inputs, capfd):
-    """Blender used to bake this .gsf at its Pixel Size (0.1) and Height (0.3) settings, with no warning."""
+    """A .gsf bakes at its own units, not at the Pixel Size (0.1) and Height Range (0.44) settings, unless
+    Override Units is on."""
     bpy = bpy_module
     ext = empty_scene
     bake_job = ext.chebdiff_addon.bake_job
@@ -382,7 +383,7 @@ def test_gsf_units_are_the_files_unless_overridden(empty_scene, bpy_module, inpu
     assert bake_job.settings_in_use(s) == (True, True)
     assert bpy.ops.chebdiff.bake(material="Skin") == {'FINISHED'}
     meta = json.loads(material["chebdiff_tables"])["meta"]
-    assert meta["pixel_size_um"] == pytest.approx(0.1) and meta["height_range_um"] == pytest.approx(0.3)
+    assert meta["pixel_size_um"] == pytest.approx(0.1) and meta["height_range_um"] == pytest.approx(0.44)
 
 
 def test_batch_overrides_only_the_scale_it_is_given(empty_scene, bpy_module, inputs, capsys):

@@ -98,8 +98,9 @@ def test_factory_reset_fixture(empty_scene, bpy_module):
 def test_property_defaults(empty_scene, bpy_module):
     s = bpy_module.data.materials.new("Defaults").chebdiff
     assert (s.source, s.method, s.L, s.max_L, s.resolution, s.illuminant) == ('BUILTIN', 'CHEBYSHEV', 2, 4, 251, 'E')
-    assert s.pixel_size_um == pytest.approx(0.1) and s.height_um == pytest.approx(0.3)
+    assert s.pixel_size_um == pytest.approx(0.1) and s.height_um == pytest.approx(0.44)  # the Sunbeam snake
     assert s.strength == pytest.approx(1.0) and s.f0 == pytest.approx(0.045)  # physical units, keratin
+    assert tuple(s.base_color) == pytest.approx((0.008, 0.008, 0.008))  # a snake's dark pigment
     assert s.soft_samples == 1 and s.status == 'NONE' and not s.override_units
     s.resolution = 100
     assert s.resolution == 101  # odd: 2N+1
