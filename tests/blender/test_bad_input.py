@@ -412,7 +412,7 @@ def test_panel_says_which_scales_apply(name, text, in_use, empty_scene, bpy_modu
     assert bake_job.settings_in_use(material.chebdiff) == in_use
     log = _draw(bpy, empty_scene, material)
     assert ("prop", "override_units") in log and ("prop", "pixel_size_um") in log
-    assert all(len(t) <= 70 for kind, t in log if kind == "label")
+    assert all(len(entry[1]) <= 70 for entry in log if entry[0] == "label")
 
 
 def test_file_units_are_read_once_per_file_version(empty_scene, bpy_module, inputs, tmp_path, monkeypatch):

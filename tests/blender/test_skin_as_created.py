@@ -47,17 +47,13 @@ def skin_scene(bpy, pkg, tables, path: str, size: int, world: float = 0.0):
     """A large UV-mapped plane wearing a new Diffraction Skin as created (no edits), seen by the test
     camera, in a world of uniform radiance ``world``; returns the material."""
     scene = bpy.context.scene
-    if path == "EEVEE":
-        scene.render.engine = eevee_engine(bpy)
-        scene.eevee.taa_render_samples = 64
-    else:
-        scene.render.engine = "CYCLES"
-        scene.cycles.shading_system = path == "OSL"
-        scene.cycles.device = "CPU"
-        scene.cycles.use_adaptive_sampling = False
-        scene.cycles.use_denoising = False
-        scene.cycles.max_bounces = 1
-        scene.cycles.seed = 1
+    use_engine(scene, path)
+    scene.eevee.taa_render_samples = 32
+    scene.cycles.device = "CPU"
+    scene.cycles.use_adaptive_sampling = False
+    scene.cycles.use_denoising = False
+    scene.cycles.max_bounces = 1
+    scene.cycles.seed = 1
     scene.render.resolution_x = scene.render.resolution_y = size
     scene.render.resolution_percentage = 100
     scene.view_settings.view_transform = "Standard"
@@ -88,6 +84,14 @@ def skin_scene(bpy, pkg, tables, path: str, size: int, world: float = 0.0):
     return material
 
 
+def use_engine(scene, path: str) -> None:
+    """'NODES' and 'OSL': Cycles without and with OSL; 'EEVEE'."""
+    import bpy
+
+    scene.render.engine = eevee_engine(bpy) if path == "EEVEE" else "CYCLES"
+    scene.cycles.shading_system = path == "OSL"
+
+
 def dielectric(bpy, pigment):
     """The smooth dielectric the skin should equal: Schlick glossy + a Diffuse BSDF of the pigment."""
     material = schlick_glossy(bpy, F0)
@@ -107,7 +111,9 @@ def dielectric(bpy, pigment):
 @pytest.mark.parametrize("light", ["area", "world"])
 def test_a_new_skin_reflects_the_specular_once(light, path, empty_scene, bpy_module, tmp_path):
     """A flat-field skin as created (no edits) within 5 % of a smooth dielectric of the same Schlick
-    Fresnel and the skin's pigment, over the plane; its base has no specular of its own."""
+    Fresnel and the skin's pigment, over the plane; its base has no specular of its own. The
+    references are Cycles renders (EEVEE's own lights end at an influence radius, which leaves
+    the far plane darker than this light makes it)."""
     bpy = bpy_module
     pkg = empty_scene
     size = 16 if light == "area" else 8
@@ -121,6 +127,7 @@ def test_a_new_skin_reflects_the_specular_once(light, path, empty_scene, bpy_mod
     scene.cycles.samples = 64 if light == "area" else 1024
     pkg.chebdiff_addon.material_sync.sync_scene(scene)
     skin = render_pixels(bpy, tmp_path / "skin.exr")
+    use_engine(scene, "NODES")
     plane = bpy.data.objects["Plane"]
     plane.data.materials[0] = dielectric(bpy, tuple(material.chebdiff.base_color))
     reference = render_pixels(bpy, tmp_path / "dielectric.exr")
