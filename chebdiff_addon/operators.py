@@ -414,8 +414,8 @@ class CHEBDIFF_OT_apply_skin(bpy.types.Operator):
         if material is None:
             material = bpy.data.materials.new(name)
             skin.new_skin_tree(material)
-        elif not skin.is_skin(material):
-            skin.insert_into_tree(material)
+        else:
+            bake_job.ensure_skin(material)  # Blender's default nodes only: the ready layout; else added to
         for obj in objects:
             skin.assign_material(obj, material)
         return _finish_skin(self, context, material, objects, self.bake)
@@ -424,14 +424,8 @@ class CHEBDIFF_OT_apply_skin(bpy.types.Operator):
 def _finish_skin(op, context, material, objects, bake: bool):
     """Warn about missing UV maps, then use the tables the material has or bake them."""
     names = ", ".join(o.name for o in objects) or material.name
-    no_uv = [o.name for o in objects if o.type == 'MESH' and len(o.data.uv_layers) == 0]
-    if no_uv:
-        op.report({'WARNING'}, f"{', '.join(no_uv)}: no UV map, which orients the nanostructure: add one "
-                               "(UV > Unwrap)")
-    for obj in objects:
-        if obj.type == 'MESH' and uv_check.check_object(obj, material.chebdiff.uv_map) > uv_check.WARN_SHARE:
-            op.report({'WARNING'}, f"{obj.name}: {uv_check.warning(obj)} (rotated UV islands; a single "
-                                   "unwrap with aligned islands keeps one direction)")
+    for warning in uv_check.skin_warnings(objects, material.chebdiff.uv_map):
+        op.report({'WARNING'}, warning)
     if has_tables(material):
         skin.refresh(material, context.scene, force=True)
         op.report({'INFO'}, f"{material.name!r} on {names}")

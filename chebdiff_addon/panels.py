@@ -67,7 +67,8 @@ def draw_appearance(layout, context, s, material) -> None:
     col.prop(s, "strength")
     col.prop(s, "f0")
     col.prop(s, "orientation_deg")
-    box.prop(s, "base_color")
+    if not skin.is_skin(material) or skin.BASE_NODE in material.node_tree.nodes:  # the skin's own base
+        box.prop(s, "base_color")
     obj = getattr(context, "active_object", None)
     if obj is not None and obj.type == 'MESH':
         if len(obj.data.uv_layers) == 0:

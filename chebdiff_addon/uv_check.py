@@ -86,3 +86,13 @@ def warning(obj) -> str:
     if share is None or share <= WARN_SHARE:
         return ""
     return f"UV islands are rotated: the structure turns across {share:.0%} of the edges"
+
+
+def skin_warnings(objects, uv_map: str = "") -> list[str]:
+    """What applying a skin to ``objects`` should warn about: meshes without a UV map, and meshes
+    whose UV islands turn the nanostructure (runs :func:`check_object`)."""
+    no_uv = [obj.name for obj in objects if obj.type == 'MESH' and len(obj.data.uv_layers) == 0]
+    found = [f"{', '.join(no_uv)}: no UV map, which orients the nanostructure: add one (UV > Unwrap)"] if no_uv else []
+    return found + [f"{obj.name}: {warning(obj)} (rotated UV islands; a single unwrap with aligned islands keeps "
+                    "one direction)" for obj in objects
+                    if obj.type == 'MESH' and obj.name not in no_uv and check_object(obj, uv_map) > WARN_SHARE]
