@@ -192,14 +192,15 @@ def tree_state(material) -> tuple[set, set, dict]:
     return set(tree.nodes.keys()), links, values
 
 
-def test_the_term_follows_the_bases_bump(empty_scene, bpy_module, tables, tmp_path):
+@pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
+def test_the_term_follows_the_bases_bump(osl, empty_scene, bpy_module, tables, tmp_path):
     """Add Diffraction to Material on a bumped BSDF: the group's Normal comes from the bump, the BSDF's
     specular goes to 0; a render changes with the bump's strength where the bump bends the normal
     (x > 0) and not where it does not."""
     bpy = bpy_module
     pkg = empty_scene
     skin_module = pkg.chebdiff_addon.material
-    material, _, _ = build_scene(bpy, pkg, tables, "CYCLES", size=24)
+    build_scene(bpy, pkg, tables, "CYCLES", osl=osl, size=24)
     plane = bpy.data.objects["Plane"]
     artist = bumped_material(bpy)
     plane.data.materials[0] = artist
