@@ -319,36 +319,39 @@ def insert_into_tree(material) -> None:
     tree.links.new(group.outputs["Shader"], add.inputs[1])
     tree.links.new(add.outputs[0], surface)
     output.location.x += 200.0
-    base = base_bsdf(material)
-    if base is not None:
-        silence_base_specular(group, base)
+    for shader in base_shaders(material):
+        silence_base_specular(group, shader)
     follow_base_normal(material)
     no_emission_sampling(material)
 
 
-def base_bsdf(material):
-    """The shader the term is added to, whose normal it follows: the first node with a Normal input
-    upstream of the owned Add Shader's first input (through Mix and Add Shaders and reroutes)."""
+def base_shaders(material) -> list:
+    """The shader nodes the term is added to: those upstream of the owned Add Shader's first input
+    through shader sockets (Mix and Add Shaders, reroutes), nearest first."""
     tree = material.node_tree
     add = tree.nodes.get(ADD_NODE) if tree is not None else None
     if add is None or add.bl_idname != "ShaderNodeAddShader" or not add.inputs[0].is_linked:
-        return None
-    queue, seen = [add.inputs[0].links[0].from_node], set()
+        return []
+    queue, found = [add.inputs[0].links[0].from_node], []
     while queue:
         node = queue.pop(0)
-        if node.name in seen or node.name == GROUP_NODE:
+        if node in found or node.name == GROUP_NODE:
             continue
-        seen.add(node.name)
-        if "Normal" in node.inputs and node.outputs and node.outputs[0].type == 'SHADER':
-            return node
+        found.append(node)
         queue += [socket.links[0].from_node for socket in node.inputs
                   if socket.type == 'SHADER' and socket.is_linked]
-    return None
+    return found
+
+
+def base_bsdf(material):
+    """The shader whose normal the term follows: the nearest of :func:`base_shaders` with a Normal input."""
+    return next((node for node in base_shaders(material)
+                 if "Normal" in node.inputs and node.outputs and node.outputs[0].type == 'SHADER'), None)
 
 
 def _base_record(node) -> dict:
     """The group node's ``contract.BASE_PROPERTY``: {"normal": [node, socket identifier] of the link
-    the add-on made into the group's Normal, "specular": [base node, input, former value]}."""
+    the add-on made into the group's Normal, "specular": [[base node, input, former value], …]}."""
     try:
         record = json.loads(node.get(contract.BASE_PROPERTY, "{}"))
     except (TypeError, ValueError):
@@ -372,7 +375,7 @@ def silence_base_specular(group, base) -> None:
     if base.bl_idname != "ShaderNodeBsdfPrincipled" or name is None or base.inputs[name].is_linked:
         return
     record = _base_record(group)
-    record["specular"] = [base.name, name, float(base.inputs[name].default_value)]
+    record["specular"] = record.get("specular", []) + [[base.name, name, float(base.inputs[name].default_value)]]
     base.inputs[name].default_value = 0.0
     _store_base_record(group, record)
 
@@ -429,7 +432,7 @@ def remove_from_tree(material) -> None:
     """Take out what :func:`insert_into_tree` or :func:`new_skin_tree` added, and nothing else: the
     group node and its links; the Add Shader, its first input linked again to where it fed; the
     tangent (unless the artist uses it elsewhere); an output made for a material that had none,
-    when nothing reaches it. A base's specular level still at 0 gets its former value back. The
+    when nothing reaches it. A base whose specular level is still 0 gets its former value back. The
     values typed on the group node stay in the settings (a later Add uses them)."""
     tree = material.node_tree
     node = group_node(material)
@@ -452,10 +455,10 @@ def remove_from_tree(material) -> None:
     output = tree.nodes.get(OUTPUT_NODE)
     if output is not None and tree.nodes.get(BASE_NODE) is None and not any(s.is_linked for s in output.inputs):
         tree.nodes.remove(output)
-    base_name, level_name, former = record.get("specular") or (None, None, None)
-    base = tree.nodes.get(base_name) if base_name else None
-    if base is not None and level_name in base.inputs and base.inputs[level_name].default_value == 0.0:
-        base.inputs[level_name].default_value = former
+    for base_name, level_name, former in record.get("specular", []):
+        base = tree.nodes.get(base_name)
+        if base is not None and level_name in base.inputs and base.inputs[level_name].default_value == 0.0:
+            base.inputs[level_name].default_value = former
     remove_unused_groups()
 
 

@@ -242,19 +242,30 @@ def pixel_x(size: int):
 
 
 def test_remove_takes_out_only_what_the_addon_added(empty_scene, bpy_module, tables):
-    """The artist's material after Add Diffraction to Material and Remove is the material before, to
-    every node, link and value; its tables are gone; the material stays on the object."""
+    """The artist's material (two Principled BSDFs mixed) after Add Diffraction to Material and Remove
+    is the material before, to every node, link and value; both BSDFs' specular levels were 0 in
+    between; its tables are gone; the material stays on the object."""
     bpy = bpy_module
     pkg = empty_scene
     build_scene(bpy, pkg, tables, "CYCLES")
     plane = bpy.data.objects["Plane"]
     artist = bumped_material(bpy)
+    tree = artist.node_tree
+    output = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    second = tree.nodes.new("ShaderNodeBsdfPrincipled")
+    second.inputs["Specular IOR Level"].default_value = 0.7
+    mix = tree.nodes.new("ShaderNodeMixShader")
+    tree.links.new(tree.nodes["Artist BSDF"].outputs[0], mix.inputs[1])
+    tree.links.new(second.outputs[0], mix.inputs[2])
+    tree.links.new(mix.outputs[0], output.inputs["Surface"])
     plane.data.materials[0] = artist
     bpy.context.view_layer.objects.active = plane
     plane.select_set(True)
     before = tree_state(artist)
     assert bpy.ops.chebdiff.add_to_material(material=artist.name, bake=False) == {'FINISHED'}
     pkg.chebdiff_addon.bake_job.apply_tables(artist, tables)
+    assert [bsdf.inputs["Specular IOR Level"].default_value for bsdf in (tree.nodes["Artist BSDF"], second)] == [0, 0]
+    assert tree.nodes["chebdiff Diffraction"].inputs["Normal"].links[0].from_node.name == "Scale Bump"
     images = [image.name for image in bpy.data.images if image.name.startswith("chebdiff.Artist.")]
     assert images and tree_state(artist) != before
     assert bpy.ops.chebdiff.remove_skin() == {'FINISHED'}
