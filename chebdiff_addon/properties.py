@@ -44,19 +44,19 @@ def _values_update(self, context):
 
 def _node_setting(setting: str, **options):
     """A FloatProperty that is the group node's input value (:func:`.material.setting_value`)."""
-    def get(self):
+    def read(self):
         try:
             return skin.setting_value(self, setting)
         except Exception:  # a panel's draw never raises
             return float(options["default"])
 
-    def set(self, value):
+    def write(self, value):
         try:
             skin.set_setting_value(self, setting, value)
         except Exception as exc:  # editing a setting never raises
             print(f"chebdiff: {setting} not written to the node: {exc}")
 
-    return FloatProperty(get=get, set=set, **options)
+    return FloatProperty(get=read, set=write, **options)
 
 
 def _structure_update(self, context):
