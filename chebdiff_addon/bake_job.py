@@ -30,7 +30,7 @@ from ..precompute.procedural import builtin_field
 from ..precompute.readers import FileUnits, file_units, load_heightfield
 from ..precompute.tables import Tables
 from ..precompute.texgrid import TexelGrid
-from . import material as skin, nodes, scene_analysis, table_images
+from . import field_notes, material as skin, nodes, scene_analysis, table_images
 
 MAX_CHEBYSHEV_L = validation.MAX_TABLES["chebyshev"]
 CONVERGENCE_TOL = 1e-6  # precompute.chebyshev.DEFAULT_TOL
@@ -51,17 +51,6 @@ LABELS = {"filepath": "Scan File", "pixel_size_um": "Pixel Size", "height_um": "
           "builtin_size_px": "Structure Samples", "max_L": "Highest Quality", "resolution": "Table Resolution",
           "illuminant": "Light Spectrum"}
 
-#: Height Range of a new material (µm): the Sunbeam snake's measured scales.
-DEFAULT_HEIGHT_UM = 0.44
-#: The measured snake skins of Dhillon et al. 2014 by a word of their file names: (name, pixel size µm,
-#: height range µm). Their 8-bit images record no scale; these are the values the measurements give.
-SKIN_PRESETS = {
-    "xenopeltis_unicolor": ("Sunbeam Snake", 0.1, 0.44),
-    "elaphe_guttata": ("Corn Snake", 0.1, 0.375),
-}
-#: A pixel size that resolves every angle from this wavelength up (µm, λ = 4·dx) is only noted,
-#: not warned about: the deepest violet fades at the widest angles, which no one sees.
-VIOLET_NOTE_UM = 0.45
 
 
 @dataclass(frozen=True)
@@ -72,7 +61,7 @@ class BakeSettings:
     filepath: str = ""
     override_units: bool = False
     pixel_size_um: float = 0.1
-    height_um: float = DEFAULT_HEIGHT_UM
+    height_um: float = field_notes.DEFAULT_HEIGHT_UM
     builtin_size_px: int = 256
     method: str = 'CHEBYSHEV'
     max_L: int = 4
@@ -239,33 +228,10 @@ def bake_settings(s) -> BakeSettings:
     )
 
 
-def skin_preset(path: str) -> tuple[str, float, float] | None:
-    """(name, pixel size µm, height range µm) of a measured snake skin's scan file, or None."""
-    stem = os.path.basename(path).lower()
-    return next((preset for word, preset in SKIN_PRESETS.items() if word in stem), None)
-
-
-def violet_note(pixel_size_um: float) -> str:
-    """One informational line for pixels that resolve every angle only from 4·dx on, when that is violet."""
-    from_um = 4.0 * pixel_size_um
-    if from_um <= hf.NYQUIST_LAMBDA_MIN_UM or from_um > VIOLET_NOTE_UM:
-        return ""
-    return f"{pixel_size_um:.3g} µm pixels: violet below {from_um * 1e3:.0f} nm fades at the widest angles"
-
-
-def split_notes(field: hf.HeightField, messages: list[str]) -> tuple[list[str], list[str]]:
-    """(warnings, notes): the "too coarse for visible light" warning becomes :func:`violet_note`
-    where only the deepest violet is lost."""
-    note = violet_note(field.pixel_size_um)
-    if not note:
-        return messages, []
-    return [m for m in messages if "too coarse for visible light" not in m], [note]
-
-
 def load_field(settings: BakeSettings, names: dict = LABELS) -> tuple[hf.HeightField, list[str]]:
     """The height field and any plausibility warnings, after :func:`check_settings` (raises BakeError naming
     the setting or the file). A pixel size that loses only the deepest violet is no warning
-    (:func:`split_notes`)."""
+    (:func:`.field_notes.split_notes`)."""
     scales = check_settings(settings, names)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", hf.HeightFieldWarning)
@@ -281,7 +247,7 @@ def load_field(settings: BakeSettings, names: dict = LABELS) -> tuple[hf.HeightF
         except (OSError, ValueError) as exc:  # anything a reader lets through still names the file
             raise BakeError(f"{settings.filepath or 'built-in field'}: {exc}") from exc
     messages = [str(w.message) for w in caught if issubclass(w.category, hf.HeightFieldWarning)]
-    return field, split_notes(field, messages)[0]
+    return field, field_notes.split_notes(field, messages)[0]
 
 
 def compute_tables(settings: BakeSettings, field: hf.HeightField,
@@ -319,7 +285,7 @@ class BakeJob:
     settings: BakeSettings
     field: hf.HeightField
     warnings: list[str] = dataclass_field(default_factory=list)
-    #: informational lines for the panel (:func:`violet_note`), not warnings
+    #: informational lines for the panel (:func:`.field_notes.violet_note`), not warnings
     notes: list[str] = dataclass_field(default_factory=list)
     state: str = 'PENDING'  # PENDING, RUNNING, DONE, FAILED, CANCELLED
     fraction: float = 0.0
@@ -415,7 +381,7 @@ def new_job(material: bpy.types.Material, scene=None, samples=None) -> BakeJob:
     field, messages = load_field(settings)
     if settings.domain == 'SCENE' and settings.method == 'CHEBYSHEV':
         settings = replace(settings, scene_fit=scene_fit(material, scene, samples))
-    note = violet_note(field.pixel_size_um)
+    note = field_notes.violet_note(field.pixel_size_um)
     return BakeJob(material.name, material.session_uid, settings, field, warnings=messages,
                    notes=[note] if note else [], pick_L=bool(material.chebdiff.auto_L))
 

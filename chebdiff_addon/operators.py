@@ -17,7 +17,7 @@
 - ``chebdiff.add_to_material``: "Add Diffraction to Material": the diffraction group added to
   an existing material, whose nodes stay as they are.
 - ``chebdiff.load_tables``: use tables from an .exr written by ``python -m precompute bake``.
-- ``chebdiff.use_skin_preset``: the measured scales of a snake skin's scan (``bake_job.SKIN_PRESETS``).
+- ``chebdiff.use_skin_preset``: the measured scales of a snake skin's scan (``field_notes.SKIN_PRESETS``).
 - ``chebdiff.remove_skin``: take the diffraction off the selected objects' materials: an untouched
   Diffraction Skin goes whole, any other material keeps everything but what the add-on added.
 """
@@ -31,7 +31,7 @@ from bpy_extras.io_utils import ImportHelper
 
 from ..precompute.readers import SUPPORTED_EXTENSIONS
 from ..precompute.tablefile import TableFileError, load_tables
-from . import bake_job, contract, material as skin, scene_analysis, screen, table_images, uv_check
+from . import bake_job, contract, field_notes, material as skin, scene_analysis, screen, table_images, uv_check
 
 SHADEABLE_TYPES = {'MESH', 'CURVE', 'SURFACE', 'META', 'FONT'}
 
@@ -106,7 +106,7 @@ class CHEBDIFF_OT_import_heightfield(bpy.types.Operator, ImportHelper):
         settings.filepath = self.filepath
         settings.source = 'FILE'
         settings.last_error = ""
-        preset = bake_job.skin_preset(path)
+        preset = field_notes.skin_preset(path)
         offer = f" (the {preset[0]} preset sets its measured scales)" if preset else ""
         self.report({'INFO'}, f"height field {os.path.basename(path)} set on {material.name!r}: {units}bake to "
                               f"use it{offer}")
@@ -124,7 +124,7 @@ class CHEBDIFF_OT_use_skin_preset(bpy.types.Operator):
 
     def execute(self, context):
         material = target_material(context, self.material)
-        preset = bake_job.skin_preset(material.chebdiff.filepath) if material is not None else None
+        preset = field_notes.skin_preset(material.chebdiff.filepath) if material is not None else None
         if preset is None:
             self.report({'ERROR'}, "the scan file is not one of the measured snake skins")
             return {'CANCELLED'}

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import bake_job, contract, material as skin, scene_analysis, table_images, uv_check
+from . import bake_job, contract, field_notes, material as skin, scene_analysis, table_images, uv_check
 
 
 def _progress(layout, fraction: float, text: str) -> None:
@@ -43,7 +43,7 @@ def draw_nanostructure(layout, s, material) -> None:
         info = bake_job.file_units_text(s)  # which scales come from the file, which from the settings
         if info:
             _note(box, info, 'DRIVER_DISTANCE')
-        preset = bake_job.skin_preset(s.filepath)
+        preset = field_notes.skin_preset(s.filepath)
         if preset is not None and (abs(s.pixel_size_um - preset[1]) > 1e-6 or abs(s.height_um - preset[2]) > 1e-6):
             box.operator("chebdiff.use_skin_preset", text=f"Use the {preset[0]}'s Measured Scales",
                          icon='PRESET').material = material.name

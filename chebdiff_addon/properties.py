@@ -23,7 +23,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
 
 from ..precompute import validation
-from . import bake_job, contract, material as skin, viewport
+from . import bake_job, contract, field_notes, material as skin, viewport
 
 #: Base Color of a new skin: a snake's dark pigment (linear reflectance), under the diffraction colours.
 DEFAULT_PIGMENT = (0.008, 0.008, 0.008)
@@ -140,7 +140,7 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
         description="Height of an 8- or 16-bit image's full scale (white), or the range other heights are rescaled "
                     "to, in micrometres (µm); a scan file's own height units are used instead unless Override Units "
                     "is on",
-        default=bake_job.DEFAULT_HEIGHT_UM, min=0.0, max=validation.MAX_HEIGHT_RANGE_UM, soft_max=2.0,
+        default=field_notes.DEFAULT_HEIGHT_UM, min=0.0, max=validation.MAX_HEIGHT_RANGE_UM, soft_max=2.0,
         precision=4, step=1,
     )
     builtin_size_px: IntProperty(
