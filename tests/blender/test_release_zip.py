@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[2]
 RUNTIME_IMPORTS = ("scipy", "colour", "OpenEXR", "tifffile", "gwyfile")
 
 SCRIPT = r"""
-import importlib, json, math, sys
+import importlib, importlib.util, json, math, sys
 for name in ("scipy", "colour", "OpenEXR"):
     assert importlib.util.find_spec(name) is None, f"{name} is visible before the install"
 import bpy
