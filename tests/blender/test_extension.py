@@ -31,7 +31,8 @@ def test_manifest_fields():
     assert manifest["schema_version"] == "1.0.0"
     assert manifest["id"] == "chebdiff"
     assert manifest["type"] == "add-on"
-    assert manifest["blender_version_min"] == "4.2.0"
+    assert manifest["blender_version_min"] == "4.2.0"  # the 4.2 LTS suite of make test
+    assert manifest["blender_version_max"] == "5.4.0"  # exclusive: the 5.3 suite is the newest tested
     assert manifest["license"] == ["SPDX:GPL-3.0-or-later"]
     assert "files" in manifest["permissions"]
     excluded = " ".join(manifest["build"]["paths_exclude_pattern"])
