@@ -9,6 +9,8 @@ are written under a temporary name and only replace their path when complete.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 import time
 import warnings
@@ -20,6 +22,7 @@ from .chebyshev import DEFAULT_MAX_L, DEFAULT_TOL, DOMAINS, bake_chebyshev, coef
 from .coherence import band_halfwidth_bins, coherence_model
 from .geometry import DEFAULT_F0, UNITS
 from .heightfield import HeightField, HeightFieldWarning
+from .outputs import Terminated, replacing
 from .procedural import BUILTIN_FIELDS, BUILTIN_PREFIX
 from .readers import load_named_heightfield
 from .reference import REFERENCE_WINDOW_TOL, reference_xyz
@@ -49,7 +52,6 @@ from .validation import (
     check_tiles,
     check_tolerance,
     reference_bytes_per_pair,
-    replacing,
     slice_bytes_per_pixel,
 )
 
@@ -202,12 +204,15 @@ def cmd_bake(args) -> int:
     tables.meta["bake_seconds"] = seconds
     save_tables(tables, out)
     if not args.quiet:
-        print(f"wrote {out}: {tables.method}, {tables.units} units, L = {tables.count}, {grid.size}² texels, "
+        _summary(f"wrote {out}: {tables.method}, {tables.units} units, L = {tables.count}, {grid.size}² texels, "
               f"{tables.nbytes() / 2**20:.1f} MiB float32, baked in {seconds:.1f} s")
     return 0
 
 
 def _read_directions(path: str) -> tuple[np.ndarray, np.ndarray]:
+    if not os.path.isfile(path):  # a FIFO or a device would block or never end
+        raise InputError(f"--directions {path}: " + ("no such file" if not os.path.exists(path) else
+                                                     "not a regular file (a folder, a pipe or a device)"))
     try:
         directions = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
@@ -240,7 +245,7 @@ def cmd_eval(args) -> int:
     with replacing(out) as partial, open(partial, "wb") as handle:
         np.save(handle, xyz)
     if not args.quiet:
-        print(f"wrote {out}: {len(xyz)} XYZ values ({units} units)")
+        _summary(f"wrote {out}: {len(xyz)} XYZ values ({units} units)")
     return 0
 
 
@@ -263,7 +268,7 @@ def cmd_slice(args) -> int:
     with replacing(out) as partial:
         save_png(srgb_image(xyz, gain), partial)
     if not args.quiet:
-        print(f"wrote {out}: {size}² slice at {gain:g} RU")
+        _summary(f"wrote {out}: {size}² slice at {gain:g} RU")
     return 0
 
 
@@ -359,8 +364,15 @@ def add_report_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output folder")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse whose refusal is the one ``error:`` line of every other refusal (no usage lines before it)."""
+
+    def error(self, message):
+        self.exit(2, f"error: {self.prog.split()[-1]}: {message}; see {self.prog} --help\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m precompute", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="python -m precompute", description=__doc__.splitlines()[0])
     parser.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     # After the subcommand too; SUPPRESS leaves a --quiet given before it in place.
     quiet = argparse.ArgumentParser(add_help=False)
@@ -411,12 +423,32 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _fail(message: str, code: int = 2) -> int:
     """Print one ``error:`` line (after a live progress bar's line) and return the exit code."""
-    newline = "\n" if sys.stderr.isatty() else ""
-    print(f"{newline}error: {' '.join(message.split())}", file=sys.stderr)
+    with contextlib.suppress(OSError, ValueError):  # a stderr that cannot be written: the exit status says it
+        newline = "\n" if sys.stderr.isatty() else ""
+        print(f"{newline}error: {' '.join(message.split())}", file=sys.stderr, flush=True)
     return code
 
 
+def _open_standard_streams() -> None:
+    """A closed stdout or stderr (``>&-``) reads as the null device: the run and its exit status stand."""
+    for name in ("stdout", "stderr"):
+        if getattr(sys, name) is None:
+            setattr(sys, name, open(os.devnull, "w", encoding="utf-8"))
+
+
+def _summary(text: str) -> None:
+    """Print a command's summary and flush it now, not at exit (where a closed pipe or a full disk would make
+    Python exit 120 after the output was written); raises InputError saying so."""
+    try:
+        print(text, flush=True)
+    except OSError as exc:
+        sys.stdout = open(os.devnull, "w", encoding="utf-8")  # nothing more to flush at exit
+        raise InputError(f"stdout: cannot print the summary ({exc.strerror or exc}); the output itself was "
+                         f"written") from None
+
+
 def main(argv: list[str] | None = None) -> int:
+    _open_standard_streams()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -425,5 +457,7 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(str(exc))
     except MemoryError as exc:
         return _fail(f"out of memory: {exc}")
+    except Terminated as exc:
+        return _fail(f"ended by {exc}; no output was written", 128 + exc.signum)
     except KeyboardInterrupt:
         return _fail("interrupted; no output was written", 130)

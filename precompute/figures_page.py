@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import validation as v
 from .figures import (
     BORN_EPS,
     BORN_MIN_RADIUS,
@@ -448,13 +449,38 @@ def write_outputs(result: dict, args, log=print) -> Path:
     return path
 
 
-def run_command(args) -> int:
-    """``python -m precompute figures``: measure, then write; progress on stderr unless quiet."""
-    quiet = getattr(args, "quiet", False)
-    log = (lambda message: None) if quiet else (lambda message: print(message, file=sys.stderr, flush=True))
+def check_figures(args) -> None:
+    """Every option of ``figures`` against the rules, before its run of minutes (raises InputError)."""
+    v.check_output_folder(args.out, "--out")
+    if not Path(args.data_dir).is_dir():
+        raise v.InputError(f"--data-dir {args.data_dir}: no such folder (it holds the snake skins)")
     unknown = set(args.fields or ()) - {f.key for f in FIELDS}
     if unknown:
-        raise ValueError(f"unknown field(s) {', '.join(sorted(unknown))}; choose from "
-                         + ", ".join(f.key for f in FIELDS))
+        raise v.InputError(f"--fields: unknown field(s) {', '.join(sorted(unknown))}; choose from "
+                           + ", ".join(f.key for f in FIELDS))
+    v.check_illuminant(args.illuminant, "--illuminant")
+    max_L = v.check_max_L(args.max_L, "chebyshev", "--max-L")
+    taylor_L = v.check_max_L(args.taylor_max_L, "taylor", "--taylor-max-L")
+    if max_L < max(FIGURE_M_L):
+        raise v.InputError(f"--max-L {max_L}: the figures show Method M with L = {min(FIGURE_M_L)}–{max(FIGURE_M_L)}")
+    if taylor_L < 3:
+        raise v.InputError(f"--taylor-max-L {taylor_L}: the figures show Method B with 3 tables at least")
+    v.check_resolution(args.resolution, "taylor", taylor_L, name="--resolution")
+    for flag in ("slice_size", "image_size", "check_slice_size"):
+        v.check_slice_size(getattr(args, flag), v.slice_bytes_per_pixel(max_L), "--" + flag.replace("_", "-"))
+    if args.pairs < 1:
+        raise v.InputError(f"--pairs {args.pairs}: at least one direction pair is needed")
+    v.check_tolerance(args.converge_tol, "--converge-tol")
+    v.check_incidence_deg(args.incidence_deg, "--incidence-deg")
+    if not math.isfinite(args.azimuth_deg):
+        raise v.InputError(f"--azimuth-deg {args.azimuth_deg:g}: must be a finite angle in degrees")
+
+
+def run_command(args) -> int:
+    """``python -m precompute figures``: every option checked, then measure and write; progress on stderr
+    unless quiet."""
+    check_figures(args)
+    quiet = getattr(args, "quiet", False)
+    log = (lambda message: None) if quiet else (lambda message: print(message, file=sys.stderr, flush=True))
     write_outputs(run_figures(args, log), args, log)
     return 0

@@ -106,6 +106,7 @@ class HeightField:
         check_heights(heights, source)
         try:
             validation.check_height_range_um(float(heights.max() - heights.min()))
+            validation.check_height_offset_um(float(heights.min()), float(heights.max()))
         except validation.InputError as exc:
             raise HeightFieldError(f"{source}: {exc}") from None
         dx = check_pixel_size_um(self.pixel_size_um, source)

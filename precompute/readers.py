@@ -33,7 +33,8 @@ decoding: a height map is data, not colour); a grey image saved as RGB
 therefore reads back its grey value. Alpha is ignored; grey+alpha images use
 the grey channel. Pillow reads 16-bit *colour* PNGs at 8 bits; save 16-bit
 height maps as grey PNG or TIFF. EXR: channel ``Y`` if present, else ``R``,
-else the first channel in name order. Multi-page TIFFs are rejected (not 2-D).
+else the first channel in name order that is not alpha, with a warning
+(alpha alone is refused). Multi-page TIFFs are rejected (not 2-D).
 
 :func:`file_units` reports a file's own lateral scale and height units without
 loading it into a field, so a front end can show them and use them unless the
@@ -47,6 +48,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,9 +56,18 @@ from typing import Literal
 
 import numpy as np
 
-from .heightfield import HeightField, HeightFieldError, check_heights, check_pixel_size_um, rescale_to_range
+from .field_header import field_pixels
+from .heightfield import (
+    HeightField,
+    HeightFieldError,
+    HeightFieldWarning,
+    check_heights,
+    check_pixel_size_um,
+    rescale_to_range,
+)
+from .native import exr_call
 from .procedural import BUILTIN_PREFIX, builtin_field
-from .validation import InputError, check_height_um
+from .validation import InputError, check_field_memory, check_height_um
 
 #: File extensions :func:`load_heightfield` reads (lower case, with the dot).
 SUPPORTED_EXTENSIONS: tuple[str, ...] = (
@@ -170,15 +181,20 @@ def _read_tiff(path: Path) -> _RawField:
 def _read_exr(path: Path) -> _RawField:
     import OpenEXR
 
-    exr = OpenEXR.File(str(path), separate_channels=True)
+    exr = exr_call(OpenEXR.File, str(path), separate_channels=True)
     channels = exr.channels()
     if not channels:
         raise HeightFieldError(f"{path}: EXR file has no channels")
-    for name in ("Y", "R"):
-        if name in channels:
-            break
-    else:
-        name = sorted(channels)[0]
+    name = next((n for n in ("Y", "R") if n in channels), None)
+    if name is None:
+        colours = [n for n in sorted(channels) if n.rsplit(".", 1)[-1] != "A"]
+        if not colours:
+            names = ", ".join(sorted(channels))
+            raise HeightFieldError(f"{path}: EXR file has no Y or R channel, only alpha ({names}); an alpha mask is "
+                                   f"no height field: store the heights as Y or R")
+        name = colours[0]
+        warnings.warn(f"{path}: EXR file has no Y or R channel; heights read from channel {name}",
+                      HeightFieldWarning, stacklevel=2)
     values = np.asarray(channels[name].pixels)
     return _RawField(values=values.astype(np.float64))
 
@@ -420,7 +436,8 @@ def load_heightfield(path: str | Path, pixel_size_um: float | None = None,
 
 
 def _read_raw(path: Path) -> _RawField:
-    """The reader's values and scales of a supported file, checked (2-D, large enough, finite)."""
+    """The reader's values and scales of a supported file, checked (2-D, large enough, finite), after the
+    memory its size needs (from its header) is found available."""
     source = str(path)
     extension = path.suffix.lower()
     reader: Callable[[Path], _RawField] | None = _READERS.get(extension)
@@ -432,6 +449,10 @@ def _read_raw(path: Path) -> _RawField:
         raise HeightFieldError(f"{source}: file not found")
     if not path.is_file():
         raise HeightFieldError(f"{source}: not a regular file")
+    try:
+        check_field_memory(field_pixels(path), source)
+    except InputError as exc:
+        raise HeightFieldError(str(exc)) from None
     try:
         raw = reader(path)
     except HeightFieldError:

@@ -15,13 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
+from .native import exr_call
+from .outputs import replacing
+from .table_schema import check_table_description
 from .tables import Tables
 from .texgrid import TexelGrid
-from .validation import InputError, check_table_description, replacing
+from .validation import InputError
 
 FORMAT_VERSION = 1
 ATTRIBUTE = "chebdiff"
-FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 class TableFileError(InputError):
@@ -68,7 +70,7 @@ def save_tables(tables: Tables, path: str | Path) -> Path:
     }
     with replacing(path) as partial:
         try:
-            OpenEXR.File(header, channels).write(str(partial))
+            exr_call(OpenEXR.File(header, channels).write, str(partial))
         except RuntimeError as exc:  # the OpenEXR binding's only error type
             raise TableFileError(f"{path}: cannot write the table file ({exc})") from exc
     return path
@@ -78,8 +80,8 @@ def load_tables(path: str | Path) -> Tables:
     """Read tables written by :func:`save_tables`, all or nothing; clear errors for anything else.
 
     The whole record is checked before anything is built: the metadata
-    (:func:`.validation.check_table_description`), its L and grid against the channels, and the values
-    (finite, within float32's range as a shader multiplies them).
+    (:func:`.table_schema.check_table_description`), its L and grid against the channels, and the values
+    (finite texels within [−1, 1], an ordered w domain).
     """
     import OpenEXR
 
@@ -89,7 +91,7 @@ def load_tables(path: str | Path) -> Tables:
     if not path.is_file():
         raise TableFileError(f"{path}: no such table file")
     try:
-        exr = OpenEXR.File(str(path), separate_channels=True)
+        exr = exr_call(OpenEXR.File, str(path), separate_channels=True)
         header = exr.header()
         channels = exr.channels()
     except Exception as exc:  # the OpenEXR binding raises bare RuntimeErrors
@@ -99,7 +101,7 @@ def load_tables(path: str | Path) -> Tables:
     try:
         description = json.loads(header[ATTRIBUTE])
         version = int(description["format_version"])
-    except (ValueError, KeyError, TypeError) as exc:
+    except (ValueError, KeyError, TypeError, RecursionError) as exc:  # RecursionError: JSON nested too deep
         raise TableFileError(f"{path}: the '{ATTRIBUTE}' metadata is damaged ({exc})") from exc
     if version > FORMAT_VERSION:
         raise TableFileError(
@@ -118,7 +120,7 @@ def load_tables(path: str | Path) -> Tables:
         w_range = None
         if "domain.lo" in pixels:
             w_range = np.stack([np.flipud(pixels[f"domain.{b}"]) for b in ("lo", "hi")], axis=-1).astype(np.float32)
-        _check_values(images, np.asarray(layout.scales), w_range)
+        _check_values(images, w_range)
         return Tables(description["method"], images, np.asarray(layout.scales, dtype=np.float64), grid,
                       description["domain"], w_range, layout.meta, description.get("units", "relative"))
     except InputError as exc:
@@ -147,14 +149,14 @@ def _check_channels(pixels: dict, layout, domain: str) -> None:
             raise InputError(f"channel {name} has shape {pixels[name].shape}, expected {(size, size)}")
 
 
-def _check_values(images: np.ndarray, scales: np.ndarray, w_range: np.ndarray | None) -> None:
-    """Finite texels and w domain, and coefficients scale · texel within float32's range (a shader's)."""
+def _check_values(images: np.ndarray, w_range: np.ndarray | None) -> None:
+    """Finite texels within [−1, 1] (the scales, bounded by the schema, carry the magnitude) and a finite,
+    ordered w domain."""
     if not np.isfinite(images).all():
         raise InputError("tables hold NaN or Inf values")
+    if np.abs(images).max(initial=0.0) > 1.0 + 1e-6:
+        raise InputError(f"texels reach {np.abs(images).max():.3g}; stored tables are normalised to [−1, 1]")
     if w_range is not None and not np.isfinite(w_range).all():
         raise InputError("the w domain holds NaN or Inf values")
-    largest = np.abs(images).reshape(len(images), -1).max(axis=1).astype(np.float64) * np.abs(scales)
-    if (largest > FLOAT32_MAX).any():
-        m = int(np.argmax(largest))
-        raise InputError(f"table {m}'s coefficients reach {largest[m]:.3g}, beyond float32's range "
-                         f"({FLOAT32_MAX:.3g}) that a shader computes in")
+    if w_range is not None and not (w_range[..., 0] <= w_range[..., 1]).all():
+        raise InputError("the w domain is inverted (domain.lo above domain.hi) at some texels")

@@ -19,23 +19,25 @@ the add-on. Lengths are µm, memory bytes. For example::
 
 Settings
     :func:`check_pixel_size_um`, :func:`check_height_um` (a full-scale height or range; None keeps a file's
-    units), :func:`check_field_size_px` (the built-in field's side), :func:`check_sigma_s_um`,
+    units), :func:`check_height_offset_um` (a pedestal), :func:`check_field_size_px` (the built-in field's
+    side), :func:`check_sigma_s_um`,
     :func:`check_f0`, :func:`check_gain`, :func:`check_tolerance`.
 Tables
     :func:`check_max_L` (tables to bake), :func:`check_L` (tables to use, of those that exist),
-    :func:`check_resolution` (odd, ≥ 3, and the bake's memory), :func:`check_table_description` (a table
-    file's metadata).
+    :func:`check_resolution` (odd, ≥ 3, and the bake's memory). A table file's metadata has its own schema,
+    :func:`.table_schema.check_table_description`.
 Data
     :func:`check_height_range_um` (a height field's peak-to-valley range), :func:`check_directions`
     (direction pairs), :func:`check_illuminant` (a known name or a spectrum CSV, read by
     :func:`read_spectrum_csv`).
 Files
-    :func:`check_output_path` (not empty, not a folder, in a writable folder, not an input),
-    :func:`check_output_folder`, :func:`check_blend_input`, and :func:`replacing`, which writes an output
-    under a temporary name and leaves nothing behind on any failure.
+    :func:`check_output_path` (not empty, UTF-8, not a folder, not an input, and its temporary file can be
+    made beside it), :func:`check_output_folder`, :func:`check_blend_input`; :func:`.outputs.replacing`
+    writes an output under a unique temporary name and leaves nothing behind on any failure or signal.
 Memory
-    :func:`available_memory_bytes`, :func:`check_memory`, the estimates :func:`bake_memory_bytes`,
-    :func:`slice_bytes_per_pixel`, :func:`reference_bytes_per_pair`, and :func:`check_slice_size`.
+    :func:`available_memory_bytes` (what can be allocated now), :func:`check_memory`, the estimates
+    :func:`bake_memory_bytes`, :func:`check_field_memory`, :func:`slice_bytes_per_pixel`,
+    :func:`reference_bytes_per_pair`, and :func:`check_slice_size`.
 
 A height field file's own units, without loading it into a bake, are :func:`.readers.file_units`.
 """
@@ -45,13 +47,12 @@ import contextlib
 import math
 import os
 import sys
-from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
-from .texgrid import U_MAX
+from .outputs import temporary_beside
 
 
 class InputError(ValueError):
@@ -78,8 +79,9 @@ MAX_TABLES = {"chebyshev": 8, "taylor": 199}
 GRID_EXPONENT_RANGE = (1.0, 8.0)
 #: Spectral power above this overflows float64 in the integrals (× CMFs, × 4πσs²/λ², summed over λ).
 MAX_SPECTRAL_POWER = 1e30
-#: Metadata numbers a table file's readers compute with (errorbound, storage).
-NUMERIC_META = ("sample_error", "peak_Y")
+#: Smallest Schlick F0: n = 1.002, a refractive index below any solid's (silica aerogel: 1.007, F0 1.2e-5);
+#: relative units divide by F0², and below it the quotients leave float32's range.
+MIN_F0 = 1e-6
 #: What an output's name must end in, and what it holds.
 OUTPUT_KINDS = {".exr": "OpenEXR tables", ".npy": "a NumPy array", ".png": "a PNG image", ".blend": "a Blender file"}
 #: The first bytes of a .blend file: plain, gzip- or zstd-compressed.
@@ -138,6 +140,19 @@ def check_height_range_um(value, name: str = "height range") -> float:
     return h
 
 
+def check_height_offset_um(low: float, high: float, name: str = "heights") -> None:
+    """The heights' lowest and highest values in µm: both within ±:data:`MAX_HEIGHT_RANGE_UM` of zero.
+
+    Some phases use the heights as they are (Method B, Method BR), so a pedestal under the relief counts
+    as much as the relief: beyond it the phases' rounding swallows a nanostructure's relief.
+    """
+    peak = max(abs(low), abs(high))
+    if peak > MAX_HEIGHT_RANGE_UM:
+        raise InputError(f"{name} reach {peak:.3g} µm from zero: at most {MAX_HEIGHT_RANGE_UM:g} µm can be computed, "
+                         f"and a relief of {high - low:.3g} µm on a pedestal that high is lost in the phases' "
+                         f"rounding (subtract the pedestal, or rescale the field to a height range)")
+
+
 def check_height_um(value, name: str = "height") -> float | None:
     """A height setting in µm (an integer image's full scale, or the range a field is rescaled to).
 
@@ -181,11 +196,12 @@ def check_sigma_s_um(value, name: str = "σs", pixel_size_um: float | None = Non
 
 
 def check_f0(value, name: str = "F0") -> float:
-    """Schlick's F0, the reflectance at normal incidence: within (0, 1]."""
+    """Schlick's F0, the reflectance at normal incidence: within [:data:`MIN_F0`, 1]."""
     f0 = _number(value, name)
-    if not 0.0 < f0 <= 1.0:
-        raise InputError(f"{name} {f0:g}: the reflectance at normal incidence must lie in (0, 1] (keratin and "
-                         f"chitin: 0.04–0.05); relative units divide by it")
+    if not MIN_F0 <= f0 <= 1.0:
+        raise InputError(f"{name} {f0:g}: the reflectance at normal incidence must lie in [{MIN_F0:g}, 1] (keratin "
+                         f"and chitin: 0.04–0.05; {MIN_F0:g} is a refractive index of 1.002, below any solid's); "
+                         f"relative units divide by it")
     return f0
 
 
@@ -286,79 +302,6 @@ def check_resolution(value, method: str = "chebyshev", tables: int = MAX_TABLES[
     return n
 
 
-@dataclass(frozen=True)
-class TableLayout:
-    """A table file's metadata, checked: the table count, the texel grid, the scales and the provenance."""
-
-    count: int
-    half_count: int
-    exponent: float
-    extent: float
-    scales: tuple[float, ...]
-    meta: dict
-
-
-def _finite_numbers(values, name: str) -> tuple[float, ...]:
-    if not isinstance(values, list) or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in values):
-        raise InputError(f"{name} must be a list of numbers, got {_short(values)}")
-    if not all(math.isfinite(v) for v in values):
-        raise InputError(f"{name} holds NaN or Inf: {_short(values)}")
-    return tuple(float(v) for v in values)
-
-
-def _short(value, limit: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 1] + "…"
-
-
-def check_table_description(description) -> TableLayout:
-    """The ``chebdiff`` metadata of a table file (ARCHITECTURE.md, Table files), every field checked.
-
-    L a whole number 1–199, grid_half_count ≥ 1, grid_exponent within :data:`GRID_EXPONENT_RANGE`,
-    grid_extent in (0, 2], L finite scales, meta a dict whose ``truncation_error_by_L`` (if any) is a list of
-    finite numbers ≥ 0 and whose :data:`NUMERIC_META` are finite numbers ≥ 0. The channels are the file's
-    business (:func:`.tablefile.load_tables` matches them against L and the grid).
-    """
-    if not isinstance(description, dict):
-        raise InputError(f"the metadata is {type(description).__name__}, not a JSON object")
-    try:
-        count, half, exponent = description["L"], description["grid_half_count"], description["grid_exponent"]
-        scales = description["scales"]
-    except KeyError as exc:
-        raise InputError(f"the metadata lacks {exc}") from None
-    count = _whole(count, "L")
-    if not 1 <= count <= max(MAX_TABLES.values()):
-        raise InputError(f"L {count}: a table file holds 1–{max(MAX_TABLES.values())} tables")
-    half = _whole(half, "grid_half_count")
-    if half < 1:
-        raise InputError(f"grid_half_count {half}: must be at least 1 (2N+1 ≥ 3 texels per axis)")
-    exponent = _number(exponent, "grid_exponent")
-    low, high = GRID_EXPONENT_RANGE
-    if not low <= exponent <= high:
-        raise InputError(f"grid_exponent {exponent:g}: must lie within {low:g}–{high:g} (u = E·(i/N)^p; the paper's "
-                         f"p is 5)")
-    extent = _number(description.get("grid_extent", U_MAX), "grid_extent")
-    if not 0.0 < extent <= U_MAX:
-        raise InputError(f"grid_extent {extent:g}: must lie in (0, {U_MAX:g}] (the largest |u| and |v| the grid "
-                         f"covers; u² + v² ≤ 4)")
-    scales = _finite_numbers(scales, "scales")
-    if len(scales) != count:
-        raise InputError(f"{len(scales)} scales for L = {count} tables")
-    meta = description.get("meta", {})
-    if not isinstance(meta, dict):
-        raise InputError(f"meta is {type(meta).__name__}, not a JSON object")
-    if "truncation_error_by_L" in meta:
-        errors = _finite_numbers(meta["truncation_error_by_L"], "meta truncation_error_by_L")
-        if any(e < 0 for e in errors):
-            raise InputError(f"meta truncation_error_by_L holds negative errors: {_short(errors)}")
-    for key in NUMERIC_META:
-        if key in meta:
-            number = meta[key]
-            if isinstance(number, bool) or not isinstance(number, (int, float)) or not 0 <= number < math.inf:
-                raise InputError(f"meta {key} {_short(number)}: must be a finite number ≥ 0")
-    return TableLayout(count, half, exponent, extent, scales, meta)
-
-
 # --------------------------------------------------------------------------- data
 
 def check_directions(directions, source: str = "directions") -> tuple[np.ndarray, np.ndarray]:
@@ -394,7 +337,8 @@ def read_spectrum_csv(path) -> tuple[np.ndarray, np.ndarray]:
     try:
         rows = np.genfromtxt(path, delimiter=",", comments="#", invalid_raise=True)
     except (ValueError, OSError) as exc:
-        raise InputError(f"{path}: cannot read the spectrum as 'nm, value' CSV: {_short(str(exc), 120)}") from exc
+        reason = " ".join(str(exc).split())[:120]
+        raise InputError(f"{path}: cannot read the spectrum as 'nm, value' CSV: {reason}") from exc
     rows = np.atleast_2d(rows)
     rows = rows[~np.isnan(rows).all(axis=1)]  # a header line parses as NaN
     if rows.ndim != 2 or rows.shape[1] != 2 or len(rows) == 0:
@@ -447,18 +391,47 @@ def _writable_folder(folder: Path) -> bool:
     return folder.is_dir() and os.access(folder, os.W_OK | os.X_OK)
 
 
+def _printable(text: str) -> str:
+    """``text`` with the bytes of a non-UTF-8 file name shown as escapes (a message must print)."""
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+def _check_creatable(path: Path, name: str) -> None:
+    """Make and remove the temporary file an output is written under (:func:`.outputs.replacing`), so that a
+    name too long with its suffix, a read-only mount, /proc or /sys is refused before the work."""
+    try:
+        temporary_beside(path).unlink()
+    except OSError as exc:
+        raise InputError(f"{name} {path}: cannot create a file there ({exc.strerror or exc})") from None
+
+
 def check_output_path(value, inputs: Iterable = (), suffix: str | None = None, name: str = "output") -> Path:
-    """A file a command will write: a name ending in ``suffix``, not a folder, in an existing writable
-    folder, and not any of ``inputs`` (paths; None and non-files are skipped) after resolving links."""
+    """A file a command will write: a UTF-8 name ending in ``suffix``, not a folder, in an existing writable
+    folder where its temporary file can be made, and not any of ``inputs`` (paths; None and non-files are
+    skipped) after resolving links."""
     text = "" if value is None else os.fspath(value)
     if not text.strip():
         raise InputError(f"{name} path is empty: give a file name")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise InputError(f"{name} {_printable(text)}: the name is not valid UTF-8; give a name a file manager and "
+                         f"the messages can show") from None
     path = Path(text)
     if suffix is not None and path.suffix.lower() != suffix:
         raise InputError(f"{name} {path}: this writes {OUTPUT_KINDS.get(suffix, suffix)}; its name must end in "
                          f"{suffix}")
+    try:
+        return _check_output_file(path, inputs, name)
+    except OSError as exc:  # a name too long to even look up
+        raise InputError(f"{name} {path}: cannot create a file there ({exc.strerror or exc})") from None
+
+
+def _check_output_file(path: Path, inputs: Iterable, name: str) -> Path:
     if path.is_dir():
         raise InputError(f"{name} {path}: is a folder; give a file name")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise InputError(f"{name} {path}: the file is read-only; it is not replaced")
     folder = path.parent
     if not folder.is_dir():
         raise InputError(f"{name} {path}: the folder {folder} does not exist")
@@ -468,6 +441,7 @@ def check_output_path(value, inputs: Iterable = (), suffix: str | None = None, n
         if source is not None and Path(source).is_file() and _same_file(path, Path(source)):
             raise InputError(f"{name} {path}: is also an input of this command ({source}); writing it would destroy "
                              f"the input")
+    _check_creatable(path, name)
     return path
 
 
@@ -503,25 +477,32 @@ def check_blend_input(value, name: str = "blend file") -> Path:
     return path
 
 
-@contextlib.contextmanager
-def replacing(path) -> Iterator[Path]:
-    """Write an output under ``path.partial`` and move it onto ``path`` only when the block completes.
-
-    Every other exit (an exception, Ctrl-C) removes the partial file and leaves ``path`` as it was.
-    """
-    path = Path(path)
-    partial = path.with_name(path.name + ".partial")
-    try:
-        yield partial
-        partial.replace(path)
-    finally:
-        partial.unlink(missing_ok=True)
-
-
 # --------------------------------------------------------------------------- memory
 
+def _meminfo_available() -> int | None:
+    """Linux's estimate of the memory that can be allocated without swapping (MemAvailable), in bytes."""
+    with contextlib.suppress(OSError, ValueError), open("/proc/meminfo", encoding="ascii") as handle:
+        for line in handle:
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    return None
+
+
+def _cgroup_headroom() -> int | None:
+    """What a cgroup v2 memory limit (a container, a SLURM job) still allows, in bytes; None without one."""
+    with contextlib.suppress(OSError, ValueError):
+        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        if limit != "max":
+            return max(int(limit) - int(Path("/sys/fs/cgroup/memory.current").read_text()), 0)
+    return None
+
+
 def available_memory_bytes() -> int | None:
-    """This machine's physical memory in bytes; None where the system does not say."""
+    """The memory this process can allocate now, in bytes: the system's available memory (not its total,
+    which other programs share), within a container's limit; None where the system does not say."""
+    known = [n for n in (_meminfo_available(), _cgroup_headroom()) if n is not None]
+    if known:
+        return min(known)
     with contextlib.suppress(AttributeError, ValueError, OSError):
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     if sys.platform == "win32":
@@ -529,12 +510,12 @@ def available_memory_bytes() -> int | None:
 
         class MemoryStatus(ctypes.Structure):
             _fields_ = [("length", ctypes.c_ulong), ("load", ctypes.c_ulong)] + [
-                (field, ctypes.c_ulonglong) for field in ("total", "free", "page_total", "page_free", "virtual_total",
-                                                          "virtual_free", "extended")]
+                (field, ctypes.c_ulonglong) for field in ("total", "available", "page_total", "page_free",
+                                                          "virtual_total", "virtual_free", "extended")]
 
         status = MemoryStatus(length=ctypes.sizeof(MemoryStatus))
         if ctypes.windll.kernel32.GlobalMemoryStatusEx(ctypes.byref(status)):
-            return int(status.total)
+            return int(status.available)
     return None
 
 
@@ -547,10 +528,23 @@ def _size(nbytes: float) -> str:
 
 
 def check_memory(nbytes: float, subject: str) -> None:
-    """Refuse work whose memory estimate exceeds this machine's physical memory."""
-    total = available_memory_bytes()
-    if total is not None and nbytes > total:
-        raise InputError(f"{subject} needs about {_size(nbytes)}, more than this machine's {_size(total)} of memory")
+    """Refuse work whose memory estimate exceeds the memory available now."""
+    available = available_memory_bytes()
+    if available is not None and nbytes > available:
+        raise InputError(f"{subject} needs about {_size(nbytes)}, more than the {_size(available)} of memory "
+                         f"available on this machine")
+
+
+#: Peak bytes per height-field sample of reading a field and baking it: float64 heights, their copies while
+#: reading, the complex128 spectra (Method B measured 89–99 B a sample at 256²–1024², Method M 33–70).
+FIELD_BYTES_PER_SAMPLE = 100
+
+
+def check_field_memory(samples: int | None, subject: str) -> None:
+    """Refuse a height field whose reading and bake would not fit the memory available now (``samples`` from
+    the file's header, :func:`.field_header.field_pixels`; None: unknown, the reader decides)."""
+    if samples is not None:
+        check_memory(samples * FIELD_BYTES_PER_SAMPLE, f"{subject}: a field of {samples:,} samples")
 
 
 def reference_bytes_per_pair(wavelengths: int, band_bins: int) -> int:

@@ -164,6 +164,14 @@ def assert_refused(proc, *fragments: str) -> str:
     return lines[0]
 
 
+def _rewrite_header(src: Path, dst: Path, text: str) -> None:
+    import OpenEXR
+
+    exr = OpenEXR.File(str(src), separate_channels=True)
+    header = {**exr.header(), "chebdiff": text}
+    OpenEXR.File(header, {name: ch.pixels for name, ch in exr.channels().items()}).write(str(dst))
+
+
 def _rewrite_description(src: Path, dst: Path, change) -> None:
     import OpenEXR
 
@@ -196,8 +204,21 @@ def inputs(tmp_path_factory, field_npy):
     tampered = {"extent0": lambda d: d.update(grid_extent=0), "extentnan": lambda d: d.update(grid_extent=float("nan")),
                 "exponent0": lambda d: d.update(grid_exponent=0), "L1e9": lambda d: d.update(L=1e9),
                 "truncation": lambda d: d["meta"].update(truncation_error_by_L=0.5)}
+    tampered.update({
+        "tiles": lambda d: d["meta"].update(tiles={"mode": "ensemble", "count": 4}),
+        "scale1e38": lambda d: d.update(scales=[1e38] * 3),
+        "short_errors": lambda d: d["meta"].update(truncation_error_by_L=[0.1]),
+        "taylor_even": lambda d: d.update(method="taylor", L=2, scales=d["scales"][:2])})
     for name, change in tampered.items():
         _rewrite_description(folder / "t3.exr", folder / f"{name}.exr", change)
+    _rewrite_header(folder / "t3.exr", folder / "deep.exr", '{"format_version": 1, "meta": ' + "[" * 100000
+                    + "]" * 100000 + "}")
+    OpenEXR.File({"type": OpenEXR.scanlineimage}, {"A": np.ones_like(heights, np.float32)}).write(
+        str(folder / "alpha.exr"))
+    np.save(folder / "pedestal.npy", heights + 1e300)
+    ihdr = (40000).to_bytes(4, "big") * 2 + bytes([16, 0, 0, 0, 0])
+    (folder / "huge.png").write_bytes(b"\x89PNG\r\n\x1a\n" + len(ihdr).to_bytes(4, "big") + b"IHDR" + ihdr
+                                      + b"\0" * 4 + b"junk")
     return folder
 
 
@@ -251,7 +272,7 @@ TINY = ["--resolution", "11", "--max-L", "2"]
     (["eval", *FIELD, "-L", "2", "--directions", "{d.npy}", "--out", "OUT.npy"], ["-L 2: selects tables"]),
     (["eval", *FIELD, "--tables", "{t3.exr}", "--directions", "{d.npy}", "--out", "OUT.npy"], ["one of them"]),
     (["eval", "--tables", "{t3.exr}", "--f0", "0", "--directions", "{d.npy}", "--out", "OUT.npy"],
-     ["--f0 0: the reflectance at normal incidence must lie in (0, 1]"]),
+     ["--f0 0: the reflectance at normal incidence must lie in [1e-06, 1]"]),
     # tracebacks before
     (["bake", "{field.npy}", "--pixel-size-um", "1e-300", *TINY, "--out", "OUT.exr"],
      ["--pixel-size-um 1e-300 µm: a pixel size must lie within 0.0001–100 µm"]),
@@ -259,16 +280,17 @@ TINY = ["--resolution", "11", "--max-L", "2"]
     (["bake", *FIELD, *TINY, "--sigma-s-um", "nan", "--out", "OUT.exr"], ["--sigma-s-um nan µm"]),
     (["bake", *FIELD, "--max-L", "2", "--resolution", "1000001", "--out", "OUT.exr"],
      ["--resolution 1000001: a chebyshev bake of 1000001² texels and 2 tables needs about",
-      "more than this machine's"]),
+      "of memory available on this machine"]),
     (["slice", "--tables", "{t3.exr}", "--size", "100000", "--out", "OUT.png"],
-     ["--size 100000: a 100000² slice needs about", "more than this machine's"]),
-    (["slice", *FIELD, "--size", "100000", "--out", "OUT.png"], ["--size 100000", "more than this machine's"]),
+     ["--size 100000: a 100000² slice needs about", "of memory available on this machine"]),
+    (["slice", *FIELD, "--size", "100000", "--out", "OUT.png"],
+     ["--size 100000", "of memory available on this machine"]),
     (["eval", "--tables", "{t3.exr}", "-L", "5", "--directions", "{d.npy}", "--out", "OUT.npy"],
      ["-L 5: the tables hold 3, so L must be 1–3"]),
     (["slice", "--tables", "{t3.exr}", "-L", "5", "--size", "8", "--out", "OUT.png"], ["-L 5: the tables hold 3"]),
     (["eval", "--tables", "{exponent0.exr}", "--directions", "{d.npy}", "--out", "OUT.npy"],
      ["exponent0.exr: grid_exponent 0: must lie within 1–8"]),
-    (["info", "{L1e9.exr}"], ["L1e9.exr: L 1000000000: a table file holds 1–199 tables"]),
+    (["info", "{L1e9.exr}"], ["L1e9.exr: L 1000000000: a chebyshev table file holds 1–8 tables"]),
     (["info", "{truncation.exr}"], ["truncation.exr: meta truncation_error_by_L must be a list of numbers, got 0.5"]),
     (["bake", *FIELD, *TINY, "--out", "OUT_missing/t.exr"], ["out_missing does not exist"]),
     (["bake", *FIELD, *TINY, "--out", ""], ["--out path is empty: give a file name"]),
@@ -284,6 +306,36 @@ TINY = ["--resolution", "11", "--max-L", "2"]
     (["bake", "builtin:finger", "--height-um", "inf", *TINY, "--out", "OUT.exr"], ["--height-um inf µm"]),
     (["bake", "builtin:finger", "--height-um", "-1", *TINY, "--out", "OUT.exr"], ["--height-um -1 µm"]),
     (["report", *FIELD, "--taylor-max-L", "4", "--out", "OUT_report"], ["--taylor-max-L 4: Taylor (Method B)"]),
+    # a physical lower bound on F0: no NaN written
+    (["eval", "--tables", "{t3.exr}", "--f0", "1e-300", "--directions", "{d.npy}", "--out", "OUT.npy"],
+     ["--f0 1e-300: the reflectance at normal incidence must lie in [1e-06, 1]"]),
+    (["slice", "--tables", "{t3.exr}", "--f0", "1e-300", "--size", "8", "--out", "OUT.png"], ["--f0 1e-300"]),
+    (["eval", *FIELD, "--f0", "1e-300", "--directions", "{d.npy}", "--out", "OUT.npy"], ["--f0 1e-300"]),
+    # table metadata: one schema, no traceback, tampered values refused
+    (["info", "{tiles.exr}"], ["tiles.exr: meta tiles per_axis must be a list of numbers, got None"]),
+    (["info", "{deep.exr}"], ["deep.exr: the 'chebdiff' metadata is damaged"]),
+    (["info", "{scale1e38.exr}"], ["scale1e38.exr: scale 1e+38: a table's scale is its peak |coefficient|"]),
+    (["info", "{short_errors.exr}"], ["short_errors.exr: meta truncation_error_by_L holds 1 errors for L = 3"]),
+    (["info", "{taylor_even.exr}"], ["taylor_even.exr: L 2: Taylor (Method B) tables come as 2N+1"]),
+    # late refusals moved up front
+    (["bake", "{pedestal.npy}", "--pixel-size-um", "0.1", *TINY, "--out", "OUT.exr"],
+     ["pedestal.npy: heights reach 1e+300 µm from zero"]),
+    (["bake", *FIELD, *TINY, "--out", "OUT" + "x" * 250 + ".exr"], ["cannot create a file there (File name too long)"]),
+    (["bake", *FIELD, *TINY, "--out", "/proc/self/t.exr"], ["--out /proc/self/t.exr: "]),
+    (["bake", "{alpha.exr}", "--pixel-size-um", "0.1", *TINY, "--out", "OUT.exr"],
+     ["alpha.exr: EXR file has no Y or R channel, only alpha (A)"]),
+    (["bake", "{huge.png}", "--pixel-size-um", "0.1", "--height-um", "0.3", *TINY, "--out", "OUT.exr"],
+     ["huge.png: a field of 1,600,000,000 samples needs about 149 GiB, more than the"]),
+    # one error line, whatever argparse says
+    (["bake", *FIELD, "--resolution", "abc", "--out", "OUT.exr"], ["error: bake: argument --resolution: invalid int"]),
+    (["bake", *FIELD], ["error: bake: the following arguments are required: --out"]),
+    # figures: every flag and the output before its run
+    (["figures", "--max-L", "1", "--out", "OUT_fig"], ["--max-L 1: the figures show Method M with L = 1–4"]),
+    (["figures", "--image-size", "0", "--out", "OUT_fig"], ["--image-size 0: a slice image needs at least 1 pixel"]),
+    (["figures", "--pairs", "0", "--out", "OUT_fig"], ["--pairs 0: at least one direction pair is needed"]),
+    (["figures", "--out", "{d.npy}"], ["d.npy: is a file, not a folder"]),
+    (["figures", "--taylor-max-L", "1", "--out", "OUT_fig"], ["--taylor-max-L 1: the figures show Method B with 3"]),
+    (["figures", "--fields", "python", "--out", "OUT_fig"], ["--fields: unknown field(s) python"]),
 ])
 def test_bad_input_is_refused_up_front(tmp_path, inputs, args, fragments):
     """Each case of the issue: exit 2, one line naming the value or file, nothing written or changed, quickly."""
@@ -309,10 +361,15 @@ def test_output_into_a_read_only_folder_is_refused_before_the_bake(read_only_fol
     assert not list(read_only_folder.iterdir()) and "bake chebyshev" not in proc.stderr  # no bake started
 
 
-def test_ctrl_c_during_the_write_leaves_the_previous_file_and_no_partial(tmp_path, inputs):
-    """SIGINT while the table file is being written: exit 130, the old file intact, no .partial left."""
-    out = tmp_path / "t.exr"
+@pytest.mark.parametrize("signum, code, said", [
+    (signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "ended by SIGTERM"),
+    (signal.SIGHUP, 129, "ended by SIGHUP")])
+def test_a_signal_during_the_write_leaves_the_previous_file_and_no_partial(tmp_path, inputs, signum, code, said):
+    """Ctrl-C, or what timeout, systemd and SLURM send, while the table file is being written: the old file
+    and the user's own t.exr.partial intact, no temporary file left."""
+    out, own = tmp_path / "t.exr", tmp_path / "t.exr.partial"
     out.write_bytes(b"previous tables")
+    own.write_bytes(b"the user's own file")
     stall = ("import sys, time, OpenEXR\n"
              "class Stalling(OpenEXR.File):\n"
              "    def write(self, path):\n"
@@ -328,12 +385,56 @@ def test_ctrl_c_during_the_write_leaves_the_previous_file_and_no_partial(tmp_pat
     for _ in range(100):
         if proc.stdout.readline().strip() == "partial written":
             break
-    assert (tmp_path / "t.exr.partial").is_file()  # interrupted in the middle of the write
-    proc.send_signal(signal.SIGINT)
+    assert len(list(tmp_path.glob(".t.exr.*.partial"))) == 1  # interrupted in the middle of the write
+    proc.send_signal(signum)
     _, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and "Traceback" not in stderr
-    assert stderr.strip().splitlines()[-1] == "error: interrupted; no output was written"
-    assert out.read_bytes() == b"previous tables" and [p.name for p in tmp_path.iterdir()] == ["t.exr"]
+    assert proc.returncode == code and "Traceback" not in stderr
+    assert stderr.strip().splitlines()[-1] == f"error: {said}; no output was written"
+    assert out.read_bytes() == b"previous tables" and own.read_bytes() == b"the user's own file"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.exr", "t.exr.partial"]
+
+
+def test_two_bakes_to_one_output_at_once_leave_one_whole_table_file(tmp_path, inputs):
+    """Illuminants E and D65 into the same --out at the same time: both exit 0 and the file is one of them."""
+    out = tmp_path / "t.exr"
+    procs = [subprocess.Popen([sys.executable, "-m", "precompute", "bake", str(inputs / "field.npy"),
+                               "--pixel-size-um", "0.1", "--resolution", "101", "--max-L", "2", "--illuminant",
+                               illuminant, "--quiet", "--out", str(out)], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+             for illuminant in ("E", "D65")]
+    errors = [proc.communicate(timeout=300)[1] for proc in procs]
+    assert [proc.returncode for proc in procs] == [0, 0], errors
+    from precompute.tablefile import load_tables
+
+    assert load_tables(out).meta["illuminant"] in ("E", "D65") and [p.name for p in tmp_path.iterdir()] == ["t.exr"]
+
+
+def test_a_fifo_as_directions_is_refused_without_blocking(tmp_path, inputs):
+    fifo = tmp_path / "directions.npy"
+    os.mkfifo(fifo)
+    proc = run_in(tmp_path, inputs, "eval", "--tables", "{t3.exr}", "--directions", fifo, "--out", "OUT.npy")
+    assert_refused(proc, "directions.npy: not a regular file (a folder, a pipe or a device)")
+    assert [p.name for p in tmp_path.iterdir()] == ["directions.npy"]
+
+
+def test_a_name_that_is_not_utf8_is_refused_before_the_bake(tmp_path, inputs):
+    name = os.fsencode(tmp_path) + b"/caf\xe9.exr"
+    proc = subprocess.run([sys.executable, "-m", "precompute", "bake", str(inputs / "field.npy"), "--pixel-size-um",
+                           "0.1", *TINY, "--out", name], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert_refused(proc, "caf\\udce9.exr: the name is not valid UTF-8")
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("redirect", [">&-", ">/dev/full", "2>&-"])
+def test_a_closed_or_full_stdout_or_stderr_still_gives_the_file_and_a_clear_status(tmp_path, inputs, redirect):
+    out = tmp_path / "x.npy"
+    command = (f"{sys.executable} -m precompute eval --tables {inputs / 't3.exr'} --directions {inputs / 'd.npy'} "
+               f"--out {out} {redirect}")
+    proc = subprocess.run(["sh", "-c", command], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert np.load(out).shape == (20, 3) and "Traceback" not in proc.stderr
+    if redirect == ">/dev/full":
+        assert_refused(proc, "stdout: cannot print the summary (No space left on device); the output itself was")
+    else:
+        assert proc.returncode == 0, proc.stderr
 
 
 def test_good_input_still_runs_with_its_messages(tmp_path, inputs):

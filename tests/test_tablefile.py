@@ -87,7 +87,8 @@ def test_bad_files_are_refused(tmp_path, field):
     with pytest.raises(TableFileError, match="truncated.exr"):
         load_tables(truncated)
     fewer = tmp_path / "fewer.exr"
-    _rewrite_description(path, fewer, lambda d: d.update(L=3, scales=d["scales"] + [1.0]))
+    _rewrite_description(path, fewer, lambda d: d.update(L=3, scales=d["scales"] + [1.0]) or
+                         d["meta"]["truncation_error_by_L"].append(0.0))
     with pytest.raises(TableFileError, match="T02.X is missing"):
         load_tables(fewer)
 
@@ -119,11 +120,11 @@ def small_file(field, tmp_path_factory):
     (lambda d: d.update(grid_extent=0), "grid_extent 0: must lie in (0, 2]"),
     (lambda d: d.update(grid_extent=float("nan")), "grid_extent nan"),
     (lambda d: d.update(grid_exponent=0), "grid_exponent 0: must lie within 1–8"),
-    (lambda d: d.update(L=1e9), "L 1000000000: a table file holds 1–199 tables"),
+    (lambda d: d.update(L=1e9), "L 1000000000: a chebyshev table file holds 1–8 tables"),
     (lambda d: d.update(L=1, scales=[1.0]), "the file holds 2 tables' channels, but its metadata says L = 1"),
     (lambda d: d.update(grid_half_count=4), "channel T00.X has shape (11, 11), expected (9, 9)"),
     (lambda d: d.update(scales=[1.0, float("inf")]), "scales holds NaN or Inf"),
-    (lambda d: d.update(scales=[1.0, 1e300]), "table 1's coefficients reach"),
+    (lambda d: d.update(scales=[1.0, 1e300]), "scale 1e+300: a table's scale is its peak |coefficient|"),
     (lambda d: d.update(domain="reachable"), "domain 'reachable' needs the channels domain.lo and domain.hi"),
     (lambda d: d["meta"].update(truncation_error_by_L="small"), "meta truncation_error_by_L must be a list"),
     (lambda d: d.update(meta=[]), "meta is list, not a JSON object"),
@@ -167,6 +168,6 @@ def test_writing_onto_a_folder_or_into_a_missing_one_fails_cleanly(tmp_path, fie
     (tmp_path / "isdir.exr").mkdir()
     with pytest.raises(OSError):
         save_tables(tables, tmp_path / "isdir.exr")
-    with pytest.raises(TableFileError, match="missing/t.exr: cannot write the table file"):
+    with pytest.raises(FileNotFoundError, match="missing"):
         save_tables(tables, tmp_path / "missing" / "t.exr")
     assert [p.name for p in tmp_path.iterdir()] == ["isdir.exr"] and not list((tmp_path / "isdir.exr").iterdir())

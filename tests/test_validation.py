@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from precompute import validation as v
+from precompute import outputs, validation as v
+from precompute.table_schema import check_table_description
 from precompute.validation import InputError
 
 NAN, INF = float("nan"), float("inf")
@@ -81,7 +82,7 @@ def test_sigma_s():
 
 def test_f0_gain_tolerance():
     for bad in (0, -0.1, 1.5, NAN):
-        refused(v.check_f0, bad, "--f0", match="the reflectance at normal incidence must lie in (0, 1]")
+        refused(v.check_f0, bad, "--f0", match="the reflectance at normal incidence must lie in [1e-06, 1]")
     assert v.check_f0(0.04) == 0.04 and v.check_f0(1) == 1.0
     for bad in (0, -1, NAN, INF):
         refused(v.check_gain, bad, "--gain", match=f"--gain {bad:g}: the display gain must be a positive, finite")
@@ -118,7 +119,7 @@ def test_resolution(memory_24_gib):
     start = time.perf_counter()
     message = refused(v.check_resolution, 1000001, name="--resolution",
                       match="--resolution 1000001: a chebyshev bake of 1000001² texels and 8 tables needs about")
-    assert "TiB, more than this machine's 24 GiB of memory" in message
+    assert "TiB, more than the 24 GiB of memory available on this machine" in message
     refused(v.check_resolution, 20001, "taylor", 67, match="a taylor bake of 20001² texels and 67 tables needs about")
     assert time.perf_counter() - start < 0.1  # arithmetic, nothing allocated
 
@@ -128,10 +129,13 @@ def test_no_memory_refusal_where_the_system_does_not_say(monkeypatch):
     assert v.check_resolution(1000001) == 1000001
 
 
-def test_available_memory_is_this_machines():
+def test_available_memory_is_what_can_be_allocated_now():
+    """MemAvailable (free memory and reclaimable caches), not MemTotal, which other programs share."""
     with open("/proc/meminfo") as handle:
-        total_kib = int(handle.readline().split()[1])
-    assert v.available_memory_bytes() == pytest.approx(total_kib * 1024, rel=0.01)
+        fields = {line.split(":")[0]: int(line.split()[1]) * 1024 for line in handle}
+    available = v.available_memory_bytes()
+    assert available <= fields["MemTotal"]
+    assert available == pytest.approx(min(fields["MemAvailable"], v._cgroup_headroom() or math.inf), rel=0.05)
 
 
 def test_bake_memory_estimate_matches_a_bake():
@@ -162,7 +166,7 @@ def test_slice_size(memory_24_gib):
         refused(v.check_slice_size, bad, 100.0, "--size", match=f"--size {bad}: a slice image needs at least 1 pixel")
     message = refused(v.check_slice_size, 100000, v.slice_bytes_per_pixel(8), "--size",
                       match="--size 100000: a 100000² slice needs about")
-    assert "more than this machine's 24 GiB" in message
+    assert "more than the 24 GiB of memory available" in message
     assert v.slice_bytes_per_pixel(None, 81, 10) > 50 * v.slice_bytes_per_pixel(8)  # Method BR's window weights
     assert v.reference_bytes_per_pair(81, 10) == 8 * 81 * 64
 
@@ -176,20 +180,21 @@ def good_description(**changes) -> dict:
 
 
 def test_table_description():
-    layout = v.check_table_description(good_description())
+    layout = check_table_description(good_description())
     assert (layout.count, layout.half_count, layout.exponent, layout.extent) == (2, 5, 5.0, 2.0)
     assert layout.scales == (1.0, 0.5) and layout.meta["peak_Y"] == 1.0
-    assert v.check_table_description(good_description(L=2.0, grid_extent=0.5)).extent == 0.5
+    assert check_table_description(good_description(L=2.0, grid_extent=0.5)).extent == 0.5
     description = good_description()
     del description["grid_extent"]
-    assert v.check_table_description(description).extent == 2.0
+    assert check_table_description(description).extent == 2.0
 
 
 @pytest.mark.parametrize("changes, fragment", [
     ({"grid_extent": 0}, "grid_extent 0: must lie in (0, 2]"), ({"grid_extent": NAN}, "grid_extent nan"),
     ({"grid_extent": 3}, "grid_extent 3"), ({"grid_exponent": 0}, "grid_exponent 0: must lie within 1–8"),
     ({"grid_exponent": NAN}, "grid_exponent nan"), ({"grid_exponent": None}, "grid_exponent None: not a number"),
-    ({"L": 0}, "L 0: a table file holds 1–199 tables"), ({"L": 1e9}, "L 1000000000: a table file holds 1–199"),
+    ({"L": 0}, "L 0: a chebyshev table file holds 1–8 tables"),
+    ({"L": 1e9}, "L 1000000000: a chebyshev table file holds 1–8"),
     ({"L": 2.5}, "L 2.5: not a whole number"), ({"L": "2"}, "L '2': not a whole number"),
     ({"grid_half_count": 0}, "grid_half_count 0: must be at least 1"),
     ({"scales": [1.0]}, "1 scales for L = 2 tables"), ({"scales": [1.0, NAN]}, "scales holds NaN or Inf"),
@@ -200,16 +205,32 @@ def test_table_description():
     ({"meta": {"truncation_error_by_L": [-1]}}, "holds negative errors"),
     ({"meta": {"sample_error": "small"}}, "meta sample_error 'small': must be a finite number ≥ 0"),
     ({"meta": {"peak_Y": NAN}}, "meta peak_Y nan"),
+    # tampered but finite: refused by the schema, never shown or rendered
+    ({"scales": [1.0, -0.5]}, "scale -0.5: a table's scale is its peak |coefficient|, positive and at most 1e+12"),
+    ({"scales": [1e38, 1.0]}, "scale 1e+38"), ({"scales": [0, 1.0]}, "scale 0:"),
+    ({"method": "fourier"}, "method 'fourier': must be one of chebyshev, taylor"),
+    ({"domain": "inverted"}, "domain 'inverted': must be one of paper, reachable, scene"),
+    ({"units": "furlongs"}, "units 'furlongs': must be one of relative, physical"),
+    ({"method": "taylor", "L": 2}, "L 2: Taylor (Method B) tables come as 2N+1, an odd count"),
+    ({"method": "taylor", "L": 3, "scales": [1.0] * 3, "domain": "scene"}, "Taylor (Method B) tables use the paper's"),
+    ({"meta": {"truncation_error_by_L": [0.1]}}, "truncation_error_by_L holds 1 errors for L = 2 tables"),
+    ({"meta": {"tiles": "many"}}, "meta tiles 'many': not a JSON object"),
+    ({"meta": {"tiles": {"mode": "ensemble"}}}, "meta tiles count None: not a whole number"),
+    ({"meta": {"tiles": {"mode": "x", "count": 1}}}, "meta tiles mode 'x'"),
+    ({"meta": {"tiles": {"mode": "ensemble", "count": 4, "per_axis": [2], "size_px": [8, 8], "size_um": [1, 1]}}},
+     "meta tiles per_axis [2.0]: must be two positive numbers"),
+    ({"meta": {"tiles": {"mode": "ensemble", "count": 5, "per_axis": [2, 2], "size_px": [8, 8], "size_um": [1, 1]}}},
+     "meta tiles count 5: must be per_axis 2 × 2"),
 ])
 def test_table_description_refusals(changes, fragment):
-    refused(v.check_table_description, good_description(**changes), match=fragment)
+    refused(check_table_description, good_description(**changes), match=fragment)
 
 
 def test_table_description_must_be_an_object_with_its_keys():
-    refused(v.check_table_description, [1, 2], match="the metadata is list, not a JSON object")
+    refused(check_table_description, [1, 2], match="the metadata is list, not a JSON object")
     description = good_description()
     del description["scales"]
-    refused(v.check_table_description, description, match="the metadata lacks 'scales'")
+    refused(check_table_description, description, match="the metadata lacks 'scales'")
 
 
 # --------------------------------------------------------------------------- data
@@ -331,15 +352,80 @@ def test_blend_input(tmp_path):
 def test_replacing_writes_only_complete_outputs(tmp_path):
     out = tmp_path / "o.npy"
     out.write_bytes(b"previous")
-    with v.replacing(out) as partial:
-        assert partial.name == "o.npy.partial"
+    (tmp_path / "o.npy.partial").write_bytes(b"the user's own file")
+    with outputs.replacing(out) as partial:
+        assert partial.parent == tmp_path and partial.name.startswith(".o.npy.") and partial.suffix == ".partial"
         partial.write_bytes(b"new")
-    assert out.read_bytes() == b"new" and sorted(p.name for p in tmp_path.iterdir()) == ["o.npy"]
-    for interruption in (RuntimeError("disk full"), KeyboardInterrupt()):
-        with pytest.raises(type(interruption)), v.replacing(out) as partial:
+    assert out.read_bytes() == b"new" and sorted(p.name for p in tmp_path.iterdir()) == ["o.npy", "o.npy.partial"]
+    assert (tmp_path / "o.npy.partial").read_bytes() == b"the user's own file"
+    assert out.stat().st_mode & 0o777 == outputs._default_mode()  # as a plain open() would make it, not 0600
+    (tmp_path / "o.npy.partial").unlink()
+    for interruption in (RuntimeError("disk full"), KeyboardInterrupt(), outputs.Terminated(15)):
+        with pytest.raises(type(interruption)), outputs.replacing(out) as partial:
             partial.write_bytes(b"half")
             raise interruption
         assert out.read_bytes() == b"new" and sorted(p.name for p in tmp_path.iterdir()) == ["o.npy"]
+
+
+def test_two_writers_of_one_output_each_leave_a_complete_file(tmp_path):
+    """Interleaved writes to one path: separate temporary files, and the last rename wins whole."""
+    out = tmp_path / "t.exr"
+    with outputs.replacing(out) as first, outputs.replacing(out) as second:
+        assert first != second
+        first.write_bytes(b"E" * 1000)
+        second.write_bytes(b"D65" * 500)
+    assert out.read_bytes() == b"E" * 1000 and [p.name for p in tmp_path.iterdir()] == ["t.exr"]
+
+
+@pytest.mark.parametrize("name, fragment", [
+    ("x" * 250 + ".exr", "cannot create a file there (File name too long)"),
+    (b"caf\xe9.exr".decode("utf-8", "surrogateescape"), "caf\\udce9.exr: the name is not valid UTF-8"),
+])
+def test_output_names_that_cannot_be_written_are_refused_up_front(tmp_path, name, fragment):
+    refused(v.check_output_path, tmp_path / name, (), ".exr", "--out", match=fragment)
+    assert not list(tmp_path.iterdir())
+
+
+def test_outputs_under_proc_and_sys_are_refused_up_front():
+    for folder in ("/proc/self", "/sys/kernel"):
+        if os.path.isdir(folder):
+            refused(v.check_output_path, f"{folder}/t.exr", (), ".exr", "--out", match="t.exr: ")
+
+
+def test_f0_has_a_physical_lower_bound():
+    assert v.check_f0(0.04) == 0.04 and v.check_f0(v.MIN_F0) == v.MIN_F0 and v.check_f0(1) == 1.0
+    for bad in (1e-300, 1e-7, 0, -0.1, 1.5, NAN):
+        refused(v.check_f0, bad, "--f0", match=f"--f0 {bad:g}: the reflectance at normal incidence must lie in [1e-06")
+
+
+def test_a_pedestal_under_the_relief_counts():
+    v.check_height_offset_um(-2.0, 3.0)
+    message = refused(v.check_height_offset_um, 1e300, 1e300 + 0.3, match="heights reach 1e+300 µm from zero")
+    assert "subtract the pedestal" in message
+    refused(v.check_height_offset_um, -1e9, -1e9 + 0.3, match="heights reach 1e+09 µm")
+
+
+def test_field_memory_from_the_header(tmp_path, memory_24_gib):
+    """A PNG header claiming 40000² pixels is refused from its 24 bytes, without decoding (the IDAT is junk)."""
+    import struct
+    import zlib
+
+    from precompute.field_header import field_pixels
+
+    ihdr = struct.pack(">IIBBBBB", 40000, 40000, 16, 0, 0, 0, 0)
+    chunk = struct.pack(">I", len(ihdr)) + b"IHDR" + ihdr + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr))
+    png = tmp_path / "huge.png"
+    png.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk + b"junk")
+    assert field_pixels(png) == 40000**2
+    npy = tmp_path / "huge.npy"
+    with open(npy, "wb") as handle:
+        np.lib.format.write_array_header_1_0(handle, {"descr": "<f8", "fortran_order": False, "shape": (30000, 20000)})
+    assert field_pixels(npy) == 6e8
+    start = time.perf_counter()
+    message = refused(v.check_field_memory, field_pixels(png), str(png), match="huge.png: a field of 1,600,000,000")
+    assert "more than the 24 GiB of memory available" in message and time.perf_counter() - start < 0.1
+    v.check_field_memory(256**2, "small")
+    v.check_field_memory(None, "unknown")
 
 
 # --------------------------------------------------------------------------- the file errors are InputErrors
