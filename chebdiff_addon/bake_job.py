@@ -385,6 +385,11 @@ def new_job(material: bpy.types.Material, scene=None, samples=None) -> BakeJob:
 # main thread: results into the .blend file
 # ---------------------------------------------------------------------------------------
 
+def running_job(material: bpy.types.Material) -> BakeJob | None:
+    """The bake running for ``material`` (found by its session id, so a rename keeps it), or None."""
+    return next((job for job in ACTIVE_JOBS.values() if job.material_uid == material.session_uid), None)
+
+
 def find_material(job: BakeJob) -> bpy.types.Material | None:
     """The job's material, found by its session id: renaming it during a bake keeps the result."""
     for material in bpy.data.materials:

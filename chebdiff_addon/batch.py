@@ -21,7 +21,7 @@ import bpy
 
 from ..precompute import validation
 from ..precompute.validation import InputError
-from . import bake_job, material as skin, table_images
+from . import assignment, bake_job, material as skin, table_images
 
 PROG = "blender -b FILE.blend -c chebdiff"
 EXIT_FAILED = 1
@@ -48,7 +48,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse that raises instead of exiting (Blender must not be killed by a typo)."""
 
     def error(self, message):
-        raise _ArgumentError(f"{self.prog}: error: {message}")
+        raise _ArgumentError(f"{message} (see {self.prog} --help)")
 
     def exit(self, status=0, message=None):
         if message:
@@ -66,8 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--blend", metavar="FILE", help="open this .blend first (else the file Blender loaded)")
     bake.add_argument("--object", required=True, metavar="NAME", help="object to bake for")
     bake.add_argument("--material", metavar="NAME",
-                      help="material to bake (default: the object's active material, else a new "
-                           f"'{bake_job.DEFAULT_MATERIAL_NAME}')")
+                      help="material to bake, which must exist unless --new-material is given (default: the "
+                           f"object's active material, else a new '{bake_job.DEFAULT_MATERIAL_NAME}')")
+    bake.add_argument("--new-material", action="store_true",
+                      help="create the material named by --material when the file has none of that name")
     bake.add_argument("--heightfield", metavar="FILE", help="height-field file (default: the material's setting)")
     bake.add_argument("--builtin", action="store_true", help="use the built-in finger field")
     bake.add_argument("--field-size", type=int, metavar="PX", help="side of the built-in field in pixels")
@@ -105,6 +107,12 @@ def _refuse(message: str) -> int:
 
 def _check_flags(args) -> None:
     """The flags that do not depend on the material, checked before the .blend is opened (InputError)."""
+    if args.heightfield is not None and not args.heightfield.strip():
+        raise InputError("--heightfield is empty: give a height-field file, or --builtin")
+    if args.heightfield is not None and args.builtin:
+        raise InputError("--builtin and --heightfield: the bake uses one field, give one of them")
+    if args.new_material and not args.material:
+        raise InputError("--new-material: name the material to create with --material NAME")
     if args.pixel_size_um is not None:
         validation.check_pixel_size_um(args.pixel_size_um, "--pixel-size-um")
     validation.check_height_um(args.height_um, "--height-um")
@@ -225,6 +233,76 @@ def blend_from_command_line(argv=None) -> str | None:
     return blends[-1] if blends else None
 
 
+def _open_blend(blend) -> None:
+    """Open ``blend`` unless it is the current file; a file Blender cannot read raises InputError."""
+    if os.path.abspath(blend) == os.path.abspath(bpy.data.filepath or "/nonexistent"):
+        return
+    print(f"chebdiff: opening {blend}", flush=True)
+    try:
+        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(blend))
+    except RuntimeError as exc:
+        reason = " ".join(str(exc).replace("Error:", "").split())
+        raise InputError(f"--blend {blend}: Blender cannot open it (damaged or truncated?): {reason}") from None
+
+
+def _linked(datablock) -> str:
+    """Why ``datablock`` cannot be changed and saved by this file ("" when it can)."""
+    library = getattr(datablock, "library", None)
+    if library is None:
+        return ""
+    packed = " (packed into this file)" if library.packed_file is not None else ""
+    return (f"is linked from the library {library.filepath}{packed}: a change to it is not saved in this file; "
+            f"make it local first (Object ▸ Relations ▸ Make Local)")
+
+
+def _find_object(name: str):
+    obj = bpy.data.objects.get(name)
+    if obj is None:
+        names = ", ".join(sorted(o.name for o in bpy.data.objects)[:20]) or "none"
+        raise InputError(f"--object {name!r}: no such object in {bpy.data.filepath or 'the current file'} "
+                         f"(objects: {names})")
+    if obj.data is None or not hasattr(obj.data, "materials"):
+        raise InputError(f"--object {obj.name!r}: a {obj.type.lower()} object cannot have materials")
+    if _linked(obj):
+        raise InputError(f"--object {obj.name!r} {_linked(obj)}")
+    return obj
+
+
+def _find_material(obj, args):
+    """The material to bake (None: one to create), refused when it does not exist and was not asked to be
+    created, or when it or the slot it goes into belongs to a library."""
+    if args.material:
+        material = bpy.data.materials.get(args.material)
+        if material is None and not args.new_material:
+            names = ", ".join(sorted(m.name for m in bpy.data.materials)[:20]) or "none"
+            raise InputError(f"--material {args.material!r}: no such material in "
+                             f"{bpy.data.filepath or 'the current file'} (materials: {names}); pass --new-material "
+                             f"to create it")
+    else:
+        material = obj.active_material or bpy.data.materials.get(bake_job.DEFAULT_MATERIAL_NAME)
+    if material is not None and _linked(material):
+        raise InputError(f"--material {material.name!r} {_linked(material)}")
+    if not _wears(obj, material) and _linked(obj.data):
+        raise InputError(f"--object {obj.name!r}: its {obj.type.lower()} data {_linked(obj.data)}")
+    return material
+
+
+def _wears(obj, material) -> bool:
+    return material is not None and material.name in [m.name for m in obj.data.materials if m is not None]
+
+
+def _save_target(args) -> str | None:
+    """The .blend the call saves to (None: no save), checked as an output."""
+    if args.save_as:
+        return os.path.abspath(args.save_as)
+    if not args.save:
+        return None
+    if not bpy.data.filepath:
+        raise InputError("--save: this file has never been saved; pass --save-as FILE.blend")
+    validation.check_output_path(bpy.data.filepath, (), ".blend", "--save")
+    return bpy.data.filepath
+
+
 def bake_command(args) -> int:
     blend = args.blend
     if blend is None and not bpy.data.filepath:
@@ -233,34 +311,19 @@ def bake_command(args) -> int:
         if blend:
             blend = validation.check_blend_input(blend, "--blend")
         _check_flags(args)
-    except InputError as exc:
-        return _refuse(str(exc))
-    if blend and os.path.abspath(blend) != os.path.abspath(bpy.data.filepath or "/nonexistent"):
-        print(f"chebdiff: opening {blend}", flush=True)
-        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(blend))
-    obj = bpy.data.objects.get(args.object)
-    if obj is None:
-        names = ", ".join(sorted(o.name for o in bpy.data.objects)[:20]) or "none"
-        return _refuse(f"--object {args.object!r}: no such object in {bpy.data.filepath or 'the current file'} "
-                       f"(objects: {names})")
-    if obj.data is None or not hasattr(obj.data, "materials"):
-        return _refuse(f"--object {obj.name!r}: a {obj.type.lower()} object cannot have materials")
-    if args.material:
-        material = bpy.data.materials.get(args.material)
-    else:
-        material = obj.active_material or bpy.data.materials.get(bake_job.DEFAULT_MATERIAL_NAME)
-    target = os.path.abspath(args.save_as) if args.save_as else (bpy.data.filepath if args.save else None)
-    try:
-        if args.save and not args.save_as:
-            if not target:
-                raise InputError("--save: this file has never been saved; pass --save-as FILE.blend")
-            validation.check_output_path(target, (), ".blend", "--save")
+        if blend:
+            _open_blend(blend)
+        obj = _find_object(args.object)
+        material = _find_material(obj, args)
+        target = _save_target(args)
         changes = _changes(_current(material), args)
     except (InputError, bake_job.BakeError) as exc:
         return _refuse(str(exc))
-    if material is None:
+    created = material is None
+    if created:
         material = bpy.data.materials.new(args.material or bake_job.DEFAULT_MATERIAL_NAME)
-    if material.name not in [m.name for m in obj.data.materials if m is not None]:
+    slots = assignment.slots_of([obj])
+    if not _wears(obj, material):
         skin.assign_material(obj, material)
     previous = _current(material)
     _assign(material, changes)
@@ -272,6 +335,7 @@ def bake_command(args) -> int:
                                             pick_L=bool(args.fit_scene and args.L is None))
     if level == 'ERROR':
         _assign(material, previous)
+        assignment.restore(slots, material if created else None)
         return _fail(message)
     print(f"chebdiff: {message}", flush=True)
     record = table_images.tables_record(material) or {}
@@ -301,9 +365,7 @@ def main(argv=None) -> int:
     try:
         args = parser.parse_args(argv)
     except _ArgumentError as exc:
-        print(str(exc), file=sys.stderr, flush=True)
-        parser.print_usage(sys.stderr)
-        return EXIT_REFUSED
+        return _refuse(str(exc))
     except SystemExit as exc:  # --help
         return int(exc.code or 0)
     if args.command is None:

@@ -29,7 +29,7 @@ from bpy_extras.io_utils import ImportHelper
 
 from ..precompute.readers import SUPPORTED_EXTENSIONS
 from ..precompute.tablefile import TableFileError, load_tables
-from . import bake_job, contract, material as skin, scene_analysis, screen, table_images, uv_check
+from . import assignment, bake_job, contract, material as skin, scene_analysis, screen, table_images, uv_check
 
 SHADEABLE_TYPES = {'MESH', 'CURVE', 'SURFACE', 'META', 'FONT'}
 
@@ -466,18 +466,23 @@ class CHEBDIFF_OT_load_tables(bpy.types.Operator, ImportHelper):
         if material is None and not objects:
             self.report({'ERROR'}, f"{path}: no material or object to load the tables onto")
             return {'CANCELLED'}
+        if material is not None and bake_job.running_job(material) is not None:
+            return self._refuse(material, f"{path}: a bake of {material.name!r} is running and would replace "
+                                          f"these tables when it finishes; cancel it or wait")
+        slots, created = assignment.slots_of(objects), None
         try:
             tables = load_tables(path)  # the whole file checked before anything changes
-            if material is None:
-                material = bpy.data.materials.get(bake_job.DEFAULT_MATERIAL_NAME) or \
-                    bpy.data.materials.new(bake_job.DEFAULT_MATERIAL_NAME)
+            if material is None:  # a new material: never another object's
+                material = created = bpy.data.materials.new(bake_job.DEFAULT_MATERIAL_NAME)
                 for obj in objects:
                     skin.assign_material(obj, material)
             bake_job.apply_tables(material, tables)  # every image computed before the first one changes
-        except (TableFileError, bake_job.BakeError, ValueError) as exc:
-            return self._refuse(material, str(exc) if str(exc).startswith(path) else f"{path}: {exc}")
         except Exception as exc:  # never leave Blender in a bad state over a file
-            return self._refuse(material, f"{path}: cannot use these tables ({type(exc).__name__}: {exc})")
+            assignment.restore(slots, created)
+            known = isinstance(exc, (TableFileError, bake_job.BakeError, ValueError))
+            reason = str(exc) if known else f"cannot use these tables ({type(exc).__name__}: {exc})"
+            return self._refuse(None if created else material,
+                                reason if reason.startswith(path) else f"{path}: {reason}")
         s = material.chebdiff
         s.max_L = tables.count
         s.resolution = tables.grid.size

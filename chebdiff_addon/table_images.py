@@ -118,10 +118,13 @@ def prepare(material_name: str, tables: Tables) -> Prepared:
     return Prepared(names, pixels, properties, describe(tables, sampling, names))
 
 
-def _write_image(name: str, rgba: np.ndarray) -> bpy.types.Image:
-    """Create or rewrite the float image ``name`` (same datablock, so node trees keep pointing at it)."""
+def _write_image(name: str, rgba: np.ndarray, shared: bool = False) -> bpy.types.Image:
+    """Create or rewrite the float image ``name`` (same datablock, so node trees keep pointing at it).
+
+    ``shared``: another material's record names the image (a duplicated material), so it is left as it is
+    and a new image is made, under Blender's next free name (``name.001``)."""
     height, width = rgba.shape[:2]
-    image = bpy.data.images.get(name)
+    image = None if shared else bpy.data.images.get(name)
     if image is not None and (not image.is_float or image.source not in {'GENERATED', 'FILE'}
                               or image.library is not None):
         bpy.data.images.remove(image)
@@ -151,21 +154,34 @@ def _write_image(name: str, rgba: np.ndarray) -> bpy.types.Image:
 
 
 def write(material: bpy.types.Material, prepared: Prepared) -> None:
-    """Swap the material's tables for ``prepared`` in one step: images, record, and old images dropped."""
+    """Swap the material's tables for ``prepared`` in one step: images, record, and old images dropped.
+
+    Images are owned by one material: those another material's record also names (a duplicate made by
+    ``material.copy()`` shares its original's) stay with it, and this material gets new ones."""
     previous = record_image_names(tables_record(material))
-    written = []
+    shared = images_used_by_other_materials(material.name)
+    written = {}
     for name, rgba in prepared.pixels.items():
-        image = _write_image(name, rgba)
+        image = _write_image(name, rgba, shared=name in shared)
         for key, value in prepared.properties[name].items():
             image[key] = value
         if contract.TABLES_PROPERTY in image:
             del image[contract.TABLES_PROPERTY]
-        written.append(image.name)
-    text = json.dumps(prepared.record)
-    bpy.data.images[prepared.names["tables"][0]][contract.TABLES_PROPERTY] = text
+        written[name] = image.name
+    record = _renamed(prepared.record, written)
+    text = json.dumps(record)
+    bpy.data.images[record["images"][0]][contract.TABLES_PROPERTY] = text
     material[contract.TABLES_PROPERTY] = text
-    keep = set(written) | images_used_by_other_materials(material.name)
+    keep = set(written.values()) | shared
     remove_own_images(material.name, keep=keep, names=previous - keep)
+
+
+def _renamed(record: dict, names: dict) -> dict:
+    """``record`` naming the images as written (``names``: prepared name → the image's name)."""
+    sampling = record["sampling_images"]
+    return {**record, "images": [names[n] for n in record["images"]],
+            "domain_image": names[record["domain_image"]] if record["domain_image"] else None,
+            "sampling_images": {kind: names[n] for kind, n in sampling.items()}}
 
 
 def remove_own_images(material_name: str, keep: set = frozenset(), names=()) -> int:

@@ -140,7 +140,7 @@ BATCH_CASES = [
     (["--field-size", "100000"], ["--field-size 100000 px: the built-in field's side must be 16–4096 px"]),
     (["--resolution", "1"], ["--resolution 1: must be odd and at least 3"]),
     (["--resolution", "50"], ["--resolution 50: must be odd"]),
-    (["--resolution", "100001"], ["--resolution 100001: a chebyshev bake of 100001² texels", "more than this"]),
+    (["--resolution", "100001"], ["--resolution 100001: a chebyshev bake of 100001² texels", "of memory available"]),
     (["--resolution", "2003"], ["--resolution 2003: the add-on's Table Resolution takes 3–2001"]),
     (["-L", "0"], ["-L 0: a chebyshev bake keeps 1–8 tables"]),
     (["--max-L", "2", "-L", "3"], ["-L 3: the tables hold 2, so L must be 1–2"]),
@@ -163,6 +163,14 @@ BATCH_CASES = [
     (["--save-as", "{nowhere/out.blend}"], ["--save-as ", "does not exist"]),
     (["--save"], ["--save: this file has never been saved"]),
     (["--object", "Nope"], ["--object 'Nope': no such object", "Plane"]),
+    # data lost: a typo in --material made a new material and put it in the object's slot
+    (["--material", "Skinn"], ["--material 'Skinn': no such material", "Skin", "pass --new-material to create it"]),
+    (["--new-material"], ["--new-material: name the material to create with --material NAME"]),
+    # flags ignored or contradicting each other
+    (["--heightfield", ""], ["--heightfield is empty: give a height-field file, or --builtin"]),
+    (["--builtin", "--heightfield", "{field.png}"], ["--builtin and --heightfield: the bake uses one field"]),
+    # argparse's own refusals: one line, no usage lines
+    (["--resolution", "abc"], ["argument --resolution: invalid int value: 'abc'", "--help"]),
 ]
 
 
@@ -190,7 +198,7 @@ def test_batch_refuses_bad_flags_and_changes_nothing(args, fragments, baked, emp
     assert seconds < REFUSAL_SECONDS
     _assert_unchanged(bpy, material, before)
     assert _files(inputs) == files
-    assert "Diffraction Skin" not in bpy.data.materials  # no material created either
+    assert sorted(m.name for m in bpy.data.materials) == ["Skin"]  # no material created either
 
 
 def test_batch_failed_call_leaves_no_values_behind(baked, empty_scene, bpy_module, capsys):
@@ -317,7 +325,7 @@ def table_files(extension, tmp_path_factory):
 
 
 @pytest.mark.parametrize("name, fragment", [
-    ("bad_scale.exr", "table 2's coefficients reach"),
+    ("bad_scale.exr", "scale 1e+300: a table's scale is its peak |coefficient|"),
     ("inf_scale.exr", "scales holds NaN or Inf"),
     ("scene_without_domain.exr", "domain 'scene' needs the channels domain.lo and domain.hi"),
     ("truncated_record.exr", "metadata is damaged"),

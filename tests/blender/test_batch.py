@@ -117,3 +117,110 @@ def test_batch_main_in_process(empty_scene, bpy_module, capsys):
     assert "--object 'Missing': no such object" in capsys.readouterr().err
     assert batch.main([]) == 2
     assert batch.blend_from_command_line(["blender", "-b", "x.blend", "-c", "chebdiff"]) is None  # bpy module
+
+
+# --------------------------------------------------------------------------- data the call must not lose
+
+def _plane_wearing(bpy, material_name: str | None):
+    bpy.ops.mesh.primitive_plane_add()
+    plane = bpy.context.active_object
+    plane.name = "Plane"
+    if material_name:
+        plane.data.materials.append(bpy.data.materials.new(material_name))
+    return plane
+
+
+def _materials(bpy) -> dict:
+    return {m.name: (m.library is not None, m.get("chebdiff_tables")) for m in bpy.data.materials}
+
+
+def _refused(batch, capsys, argv, fragment) -> str:
+    code = batch.main(argv)
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("chebdiff: error: "), err
+    assert fragment in lines[0], lines[0]
+    return lines[0]
+
+
+def test_an_unknown_material_is_refused_unless_asked_for(empty_scene, bpy_module, capsys):
+    """A typo in --material used to create a material and put it in the object's slot, exit 0."""
+    bpy = bpy_module
+    plane = _plane_wearing(bpy, "PlaneMat")
+    batch = empty_scene.chebdiff_addon.batch
+    before = _materials(bpy)
+    line = _refused(batch, capsys, ["bake", "--object", "Plane", "--material", "PlaneMatt", *SMALL],
+                    "--material 'PlaneMatt': no such material")
+    assert "PlaneMat" in line and "pass --new-material to create it" in line
+    assert _materials(bpy) == before and plane.active_material.name == "PlaneMat"
+    assert batch.main(["bake", "--object", "Plane", "--material", "PlaneMatt", "--new-material", *SMALL]) == 0
+    assert plane.active_material.name == "PlaneMatt" and "PlaneMat" in bpy.data.materials
+    assert json.loads(bpy.data.materials["PlaneMatt"]["chebdiff_tables"])["grid_size"] == 51
+
+
+def test_linked_and_packed_library_data_are_refused_before_the_bake(empty_scene, bpy_module, capsys, tmp_path):
+    """Linked material, linked object, packed library: exit 0 and "saved" before, with no bake in the file."""
+    bpy = bpy_module
+    library = tmp_path / "library.blend"
+    bpy.ops.mesh.primitive_plane_add()
+    shared = bpy.context.active_object
+    shared.name = "LibPlane"
+    shared.data.materials.append(bpy.data.materials.new("LibMat"))
+    bpy.data.libraries.write(str(library), {shared, bpy.data.materials["LibMat"]})
+    bpy.data.objects.remove(shared)
+    bpy.data.materials.remove(bpy.data.materials["LibMat"])
+    with bpy.data.libraries.load(str(library), link=True) as (source, linked):
+        linked.objects = ["LibPlane"]
+    bpy.context.scene.collection.objects.link(linked.objects[0])
+    plane = _plane_wearing(bpy, None)
+    plane.data.materials.append(bpy.data.materials["LibMat"])
+    batch = empty_scene.chebdiff_addon.batch
+    before = _materials(bpy)
+    _refused(batch, capsys, ["bake", "--object", "Plane", *SMALL], f"--material 'LibMat' is linked from the library "
+                                                                   f"{library}")
+    _refused(batch, capsys, ["bake", "--object", "LibPlane", *SMALL], "--object 'LibPlane' is linked from the library")
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))
+    bpy.ops.file.pack_libraries()
+    assert bpy.data.libraries[0].packed_file is not None
+    line = _refused(batch, capsys, ["bake", "--object", "Plane", *SMALL, "--save"], "--material 'LibMat' is linked")
+    assert "(packed into this file)" in line and "make it local first" in line
+    assert _materials(bpy) == before and not any(i.name.startswith("chebdiff.") for i in bpy.data.images)
+
+
+def test_a_failed_fit_to_scene_leaves_nothing_assigned(empty_scene, bpy_module, capsys):
+    """No camera to fit to: the bake fails, and the new material it had put on the plane is gone again."""
+    bpy = bpy_module
+    plane = _plane_wearing(bpy, None)
+    batch = empty_scene.chebdiff_addon.batch
+    code = batch.main(["bake", "--object", "Plane", "--fit-scene", *SMALL])
+    err = capsys.readouterr().err
+    assert code == 1 and "chebdiff: error: " in err, err
+    assert len(plane.data.materials) == 0 and "Diffraction Skin" not in bpy.data.materials
+
+
+def test_a_read_only_blend_is_refused_before_the_bake_with_save(empty_scene, bpy_module, capsys, tmp_path):
+    bpy = bpy_module
+    _plane_wearing(bpy, "PlaneMat")
+    path = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    path.chmod(0o444)
+    immutable = os.geteuid() == 0  # root ignores modes
+    if immutable and subprocess.run(["chattr", "+i", str(path)], capture_output=True).returncode != 0:
+        pytest.skip("root cannot make a file read-only here (no chattr +i)")
+    content = path.read_bytes()
+    try:
+        _refused(empty_scene.chebdiff_addon.batch, capsys, ["bake", "--object", "Plane", *SMALL, "--save"],
+                 f"--save {path}: the file is read-only")
+    finally:
+        if immutable:
+            subprocess.run(["chattr", "-i", str(path)], check=True)
+    assert path.read_bytes() == content and bpy.data.materials["PlaneMat"].get("chebdiff_tables") is None
+
+
+def test_a_damaged_blend_is_refused_with_exit_2(extension_zip, scene_file, tmp_path):
+    damaged = tmp_path / "damaged.blend"
+    damaged.write_bytes(scene_file.read_bytes()[:200])
+    result = run_batch(extension_zip, tmp_path, ["bake", "--blend", str(damaged), "--object", "Plane", *SMALL])
+    lines = [line for line in result.stderr.splitlines() if line.startswith("chebdiff: error: ")]
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    assert len(lines) == 1 and f"--blend {damaged}: Blender cannot open it" in lines[0], result.stderr

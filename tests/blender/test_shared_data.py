@@ -1,0 +1,112 @@
+"""Tables shared between materials and objects: nothing of one changes when another is baked or loaded.
+
+A duplicate (``material.copy()``, Blender's Duplicate) starts with its original's table images; a rebake of
+either must leave the other's images, record and renders as they were. Load Tables onto an object without
+a material makes a new material, never takes another object's, and is refused while a bake of the
+material runs (the bake would replace what it loaded when it finishes).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+
+import pytest
+import test_bad_input
+from test_bad_input import _assert_unchanged, _state
+from test_bake_operator import _pixels, _plane
+
+table_files = test_bad_input.table_files  # the good and broken table files, a fixture
+
+
+def _texture_images(tree, seen=None) -> set:
+    """Every image an image-texture node inside ``tree`` (and its groups, recursively) samples."""
+    seen = set() if seen is None else seen
+    found = set()
+    for node in tree.nodes:
+        if node.bl_idname == "ShaderNodeTexImage" and node.image is not None:
+            found.add(node.image)
+        elif node.bl_idname == "ShaderNodeGroup" and node.node_tree is not None and node.node_tree not in seen:
+            seen.add(node.node_tree)
+            found |= _texture_images(node.node_tree, seen)
+    return found
+
+
+def _contents(images) -> dict:
+    return {image.name: (tuple(image.size), hashlib.sha256(_pixels(image).tobytes()).hexdigest()) for image in images}
+
+
+def _baked_plane(bpy, name):
+    """A plane wearing ``name``, baked, lit by a point light (so its group samples the tables)."""
+    bpy.ops.object.light_add(type='POINT', location=(0.0, 0.0, 3.0))
+    obj, material = _plane(bpy, name)
+    assert bpy.ops.chebdiff.apply_skin(material=name) == {'FINISHED'}
+    assert material.chebdiff.status == 'DONE'
+    return obj, material
+
+
+@pytest.mark.parametrize("change", [{"resolution": 31}, {"height_um": 0.6}], ids=["resolution", "height"])
+def test_rebaking_the_original_leaves_its_duplicate_alone(change, empty_scene, bpy_module):
+    """The copy's render peak went 0.77 → 2.94 when its original was rebaked, its record still saying 51²."""
+    bpy = bpy_module
+    _, original = _baked_plane(bpy, "Skin")
+    bpy.ops.mesh.primitive_plane_add(location=(3, 0, 0))
+    other = bpy.context.active_object
+    copy = original.copy()
+    other.data.materials.append(copy)
+    record, rendered = copy["chebdiff_tables"], _texture_images(copy.node_tree)
+    before = _contents(rendered)
+    assert {image.name for image in rendered} & set(json.loads(record)["images"])  # the copy samples the tables
+    for key, value in change.items():
+        setattr(original.chebdiff, key, value)
+    assert bpy.ops.chebdiff.bake(material="Skin") == {'FINISHED'}
+    assert copy["chebdiff_tables"] == record and _contents(_texture_images(copy.node_tree)) == before
+    assert _texture_images(copy.node_tree) == rendered  # the same images, untouched
+    ours = json.loads(original["chebdiff_tables"])
+    assert not set(ours["images"]) & set(json.loads(record)["images"])
+    assert _texture_images(original.node_tree).isdisjoint(rendered)
+    size = change.get("resolution", 51)
+    assert all(tuple(bpy.data.images[n].size) == (size, size) for n in ours["images"])
+    # the duplicate's own bake then gives it images of its own, and nothing is left that no record names
+    assert bpy.ops.chebdiff.bake(material=copy.name) == {'FINISHED'}
+    named = set()
+    for material in (original, copy):
+        r = json.loads(material["chebdiff_tables"])
+        named |= set(r["images"]) | set(r["sampling_images"].values()) | ({r["domain_image"]} - {None})
+    assert {i.name for i in bpy.data.images if i.name.startswith("chebdiff.")} == named
+    assert json.loads(original["chebdiff_tables"]) == ours
+
+
+def test_load_tables_on_an_object_without_material_takes_no_other_material(empty_scene, bpy_module, table_files):
+    """It used to take the other object's 'Diffraction Skin' and replace its tables (51² → 21²)."""
+    bpy = bpy_module
+    _, material = _baked_plane(bpy, "Diffraction Skin")
+    before = _state(bpy, material)
+    bpy.ops.mesh.primitive_plane_add(location=(3, 0, 0))
+    bare = bpy.context.active_object
+    assert bpy.ops.chebdiff.load_tables(filepath=str(table_files / "good.exr")) == {'FINISHED'}
+    after = _state(bpy, material)
+    for key in ("record", "tree", "settings"):
+        assert after[key] == before[key], key
+    assert {name: after["images"].get(name) for name in before["images"]} == before["images"]
+    loaded = bare.active_material
+    assert loaded is not None and loaded != material and loaded.name.startswith("Diffraction Skin.")
+    assert json.loads(loaded["chebdiff_tables"])["grid_size"] == 21
+
+
+def test_load_tables_during_a_running_bake_is_refused(empty_scene, bpy_module, table_files):
+    """Accepted before, and silently overwritten when the bake finished."""
+    bpy = bpy_module
+    ext = empty_scene
+    bake_job = ext.chebdiff_addon.bake_job
+    _, material = _baked_plane(bpy, "Skin")
+    before = _state(bpy, material)
+    job = bake_job.new_job(material)
+    bake_job.ACTIVE_JOBS[job.material_name] = job
+    material.name = "Skin renamed"  # the job is found by the material, not by its name
+    try:
+        with pytest.raises(RuntimeError, match="a bake of 'Skin renamed' is running and would replace these tables"):
+            bpy.ops.chebdiff.load_tables(filepath=str(table_files / "good.exr"), material=material.name)
+    finally:
+        bake_job.ACTIVE_JOBS.pop(job.material_name, None)
+    material.name = "Skin"
+    _assert_unchanged(bpy, material, before)
