@@ -144,9 +144,11 @@ def check_settings(settings: BakeSettings, names: dict = LABELS) -> FieldScales:
         scales = field_scales(settings, names)
         method = settings.method.lower()
         validation.check_max_L(settings.max_L, method, names["max_L"])
+        table_images.check_renderable(method, settings.max_L, method == "chebyshev" and settings.domain != 'PAPER',
+                                       names["max_L"])
         validation.check_resolution(settings.resolution, method, settings.max_L, name=names["resolution"])
         validation.check_illuminant(settings.illuminant, names["illuminant"])
-    except validation.InputError as exc:
+    except ValueError as exc:  # InputError, and a table count no shader renders
         raise BakeError(str(exc)) from None
     return scales
 
@@ -490,6 +492,7 @@ def apply_tables(material: bpy.types.Material, tables: Tables, pick_L: bool | No
     if tables.units != UNITS:
         raise BakeError(f"these tables are in {tables.units} units, for comparisons with the paper; the material "
                         f"renders physical tables: bake them with --units {UNITS}")
+    table_images.check_renderable(tables.method, tables.count, tables.w_range is not None, "L")
     prepared = table_images.prepare(material.name, tables)
     estimates = error_by_L(tables)
     table_images.write(material, prepared)

@@ -34,6 +34,24 @@ from . import contract
 FORMAT_VERSION = 2
 #: Longest datablock name Blender 4.2 keeps (MAX_ID_NAME − 2, in UTF-8 bytes); longer ones are cut.
 MAX_NAME_BYTES = 63
+#: Images one GPU shader may sample: EEVEE cannot compile a material beyond it ("uses too many samplers
+#: (34/32)", Blender 5.3 on llvmpipe; 32 is also what desktop GPUs' drivers give a fragment shader) and shows
+#: its error colour instead. 27 Taylor tables rendered (32/32), 29 did not.
+GPU_SAMPLERS = 32
+#: Images the material samples besides its tables and w domain: the BRDF's three sampling images (lights of
+#: visible size, the world) and two of EEVEE's own; measured as 37 samplers for 35 tables and a point light,
+#: 40 with a sun of visible size and a lit world.
+OTHER_SAMPLERS = 5
+
+
+def check_renderable(method: str, count: int, has_domain: bool, name: str) -> None:
+    """Refuse tables a material cannot render: more images than one GPU shader samples (raises ValueError)."""
+    most = GPU_SAMPLERS - OTHER_SAMPLERS - int(has_domain)
+    if count > most:
+        odd = most if method != "taylor" or most % 2 else most - 1
+        raise ValueError(f"{name} {count}: a material samples each table as an image, and with its {OTHER_SAMPLERS} "
+                         f"other images at most {GPU_SAMPLERS} fit a GPU shader (EEVEE cannot render more): keep at "
+                         f"most {odd} {method} tables (bake more with python -m precompute for comparisons)")
 
 
 def image_prefix(material_name: str) -> str:

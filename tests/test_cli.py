@@ -215,6 +215,9 @@ def inputs(tmp_path_factory, field_npy):
                     + "]" * 100000 + "}")
     OpenEXR.File({"type": OpenEXR.scanlineimage}, {"A": np.ones_like(heights, np.float32)}).write(
         str(folder / "alpha.exr"))
+    for name in ("t3.exr", "field.exr"):
+        data = (folder / name).read_bytes()
+        (folder / f"cut_{name}").write_bytes(data[: int(len(data) * 0.9)])
     np.save(folder / "pedestal.npy", heights + 1e300)
     ihdr = (40000).to_bytes(4, "big") * 2 + bytes([16, 0, 0, 0, 0])
     (folder / "huge.png").write_bytes(b"\x89PNG\r\n\x1a\n" + len(ihdr).to_bytes(4, "big") + b"IHDR" + ihdr
@@ -406,6 +409,18 @@ def test_two_bakes_to_one_output_at_once_leave_one_whole_table_file(tmp_path, in
     from precompute.tablefile import load_tables
 
     assert load_tables(out).meta["illuminant"] in ("E", "D65") and [p.name for p in tmp_path.iterdir()] == ["t.exr"]
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["info", "{cut_t3.exr}"], "cut_t3.exr: not a readable OpenEXR file"),
+    (["bake", "{cut_field.exr}", "--pixel-size-um", "0.1", *TINY, "--out", "OUT.exr"], "cut_field.exr: cannot read"),
+])
+def test_openexr_own_lines_do_not_surround_the_error(tmp_path, inputs, args, fragment):
+    """OpenEXR's C++ core prints its complaints on stdout and stderr; they become the one error line's."""
+    proc = run_in(tmp_path, inputs, *args)
+    line = assert_refused(proc, fragment, "EXR_ERR_")
+    assert proc.stdout == "" and "Warning" not in line, proc.stdout
+    assert not list(tmp_path.iterdir())
 
 
 def test_a_fifo_as_directions_is_refused_without_blocking(tmp_path, inputs):

@@ -146,6 +146,10 @@ BATCH_CASES = [
     (["--max-L", "2", "-L", "3"], ["-L 3: the tables hold 2, so L must be 1–2"]),
     (["--max-L", "9"], ["--max-L 9: a chebyshev bake keeps 1–8 tables"]),
     (["--method", "taylor", "--max-L", "4"], ["--max-L 4: Taylor (Method B) tables come as 2N+1"]),
+    # rendered black: more table images than a GPU shader samples (EEVEE: "too many samplers")
+    (["--method", "taylor", "--max-L", "29"], ["--max-L 29: a material samples each table as an image",
+                                               "at most 32 fit a GPU shader", "keep at most 27 taylor tables"]),
+    (["--method", "taylor", "-L", "67"], ["--max-L 67: a material samples each table", "at most 27 taylor"]),
     (["--tolerance", "0"], ["--tolerance 0: an error tolerance relative to the peak must lie in (0, 1]"]),
     (["--tolerance", "1e-7"], ["--tolerance 1e-07: the add-on's Error Tolerance takes 1e-06–1"]),
     # NaN tables before
@@ -256,6 +260,7 @@ def _bake_refused(bpy, material, fragments):
     ({"source": 'FILE', "filepath": "{missing.png}"}, ["missing.png: file not found"]),
     ({"source": 'FILE', "filepath": ""}, ["Scan File: no height-field file chosen"]),
     ({"method": 'TAYLOR', "max_L": 2}, ["Tables to Bake 2: Taylor (Method B) tables come as 2N+1"]),
+    ({"method": 'TAYLOR', "max_L": 67}, ["Tables to Bake 67: a material samples each table as an image"]),
     ({"max_L": 9}, ["Tables to Bake 9: a chebyshev bake keeps 1–8 tables"]),
 ])
 def test_bake_refuses_bad_settings_up_front(settings, fragments, baked, bpy_module, inputs):
@@ -319,6 +324,9 @@ def table_files(extension, tmp_path_factory):
     _rewrite(good, folder / "inf_scale.exr", lambda d: d.update(scales=[1.0, 1.0, float("inf")]))
     _rewrite(good, folder / "scene_without_domain.exr", lambda d: d.update(domain="scene"))
     _rewrite(good, folder / "truncated_record.exr", truncate_metadata=True)
+    many = _pc(extension, "taylor").bake_taylor(field, L=29, grid=_pc(extension, "texgrid").TexelGrid(10),
+                                                units="physical")
+    _pc(extension, "tablefile").save_tables(many, folder / "taylor29.exr")
     relative = _pc(extension, "chebyshev").bake_chebyshev(field, max_L=3, grid=_pc(extension, "texgrid").TexelGrid(10))
     _pc(extension, "tablefile").save_tables(relative, folder / "relative.exr")
     return folder
@@ -330,6 +338,7 @@ def table_files(extension, tmp_path_factory):
     ("scene_without_domain.exr", "domain 'scene' needs the channels domain.lo and domain.hi"),
     ("truncated_record.exr", "metadata is damaged"),
     ("relative.exr", "these tables are in relative units"),
+    ("taylor29.exr", "L 29: a material samples each table as an image"),
     ("missing.exr", "no such table file"),
 ])
 def test_load_tables_is_all_or_nothing(name, fragment, baked, bpy_module, table_files):
