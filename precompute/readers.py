@@ -58,6 +58,7 @@ import numpy as np
 
 from .field_header import field_pixels
 from .heightfield import (
+    MIN_SIDE_PX,
     HeightField,
     HeightFieldError,
     HeightFieldWarning,
@@ -490,6 +491,8 @@ def file_units(path: str | Path) -> FileUnits:
     :func:`.validation.check_pixel_size_um` and :func:`.validation.check_height_range_um` like any other.
     """
     path = Path(path)
+    if path.suffix.lower() == ".png" and path.is_file():
+        return _png_units(path)
     raw = _read_raw(path)
     shape = (int(raw.values.shape[0]), int(raw.values.shape[1]))
     pixel = None if raw.size_um is None else _square_pixel_size_um(str(path), raw.size_um, shape)
@@ -498,6 +501,29 @@ def file_units(path: str | Path) -> FileUnits:
         return FileUnits(pixel, "needs_scale", raw.z_unit, shape, None)
     return FileUnits(pixel, "absolute", raw.z_unit, shape, float(np.ptp(raw.values)) * scale)
 
+
+
+def _png_units(path: Path) -> FileUnits:
+    """A PNG's units from its chunks alone: its samples are integers, which always need a height. The chunks
+    are checked whole (Pillow's verify: every CRC and the end) and the memory its size needs, but no pixel is
+    decoded: a panel showing a 140 KB PNG of 12000² pixels would take seconds and gigabytes."""
+    from PIL import Image
+
+    try:
+        check_field_memory(field_pixels(path), str(path))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # the memory rule decides
+            with Image.open(path) as image:
+                nx, ny = image.size
+                image.verify()
+    except InputError as exc:
+        raise HeightFieldError(str(exc)) from None
+    except Exception as exc:  # corrupt, truncated, not a PNG
+        raise HeightFieldError(f"{path}: cannot read .png file (corrupt, truncated or not that format): "
+                               f"{type(exc).__name__}: {_shorten(str(exc))}") from exc
+    if min(nx, ny) < MIN_SIDE_PX:  # as check_heights says it of the pixels
+        raise HeightFieldError(f"{path}: height field is {nx} × {ny} pixels; need at least {MIN_SIDE_PX} pixels a side")
+    return FileUnits(None, "needs_scale", "", (ny, nx), None)
 
 
 def load_named_heightfield(name: str, pixel_size_um: float | None = None,

@@ -342,6 +342,48 @@ def test_file_units_of_files_without_units(tmp_path):
         file_units(tmp_path / "missing.gsf")
 
 
+def test_a_pngs_units_come_from_its_chunks_without_decoding_a_pixel(tmp_path, monkeypatch):
+    """A 140 KB PNG of 12000² pixels took a panel 4.5 s and 1.8 GB; its chunks say all a panel shows."""
+    import time
+    import tracemalloc
+
+    from PIL import Image
+
+    from precompute import validation
+
+    monkeypatch.setattr(validation, "available_memory_bytes", lambda: 2**40)  # the memory rule passes it
+    png = tmp_path / "huge.png"
+    Image.new("1", (12000, 12000)).save(png)
+    tracemalloc.start()
+    start = time.perf_counter()
+    units = file_units(png)
+    seconds, peak = time.perf_counter() - start, tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert units == FileUnits(None, "needs_scale", "", (12000, 12000), None)
+    assert seconds < 0.5 and peak < 2**20, (seconds, peak)
+    data = png.read_bytes()
+    (tmp_path / "cut.png").write_bytes(data[: len(data) // 2])
+    with pytest.raises(HeightFieldError, match="cut.png: cannot read .png file"):
+        file_units(tmp_path / "cut.png")
+    monkeypatch.setattr(validation, "available_memory_bytes", lambda: 2**30)
+    with pytest.raises(HeightFieldError, match="huge.png: a field of 144,000,000 samples needs about"):
+        file_units(png)
+
+
+def test_an_exr_without_y_or_r_says_which_channel_it_reads(tmp_path):
+    import OpenEXR
+
+    heights = ramp_image().astype(np.float32) * 0.01
+    OpenEXR.File({"type": OpenEXR.scanlineimage}, {"G": heights, "A": np.ones_like(heights)}).write(
+        str(tmp_path / "g.exr"))
+    with pytest.warns(HeightFieldWarning, match="g.exr: EXR file has no Y or R channel; heights read from channel G"):
+        field = load_heightfield(tmp_path / "g.exr", pixel_size_um=0.05)
+    assert field.height_range_um == pytest.approx(float(np.ptp(heights)), rel=1e-6)
+    OpenEXR.File({"type": OpenEXR.scanlineimage}, {"A": heights}).write(str(tmp_path / "a.exr"))
+    with pytest.raises(HeightFieldError, match="a.exr: EXR file has no Y or R channel, only alpha"):
+        load_heightfield(tmp_path / "a.exr", pixel_size_um=0.05)
+
+
 # ----------------------------------------------------------------- warnings
 
 def test_warning_large_range(tmp_path):
