@@ -5,8 +5,10 @@ the add-on is enabled; also callable directly as ``main([...])`` (returns the ex
 e.g. ``bl_ext.user_default.chebdiff.chebdiff_addon.batch.main(["bake", "--object", "Plane"])``.
 Progress lines go to stdout, errors to stderr with a non-zero exit code: 2 for bad input, refused
 before anything changes (every flag goes through the rules of :mod:`precompute.validation`, as the
-command line's and the operators' do; nothing clamps a value into a property's range), 1 when the
-bake or the save fails (the material's settings are restored; the previous tables were never touched).
+command line's and the operators' do; nothing clamps a value into a property's range; an unknown
+``--material`` unless ``--new-material``, linked or library data the file would not save, a damaged or
+read-only .blend), 1 when the bake or the save fails (the material's settings and the object's materials
+are restored; the previous tables were never touched).
 """
 from __future__ import annotations
 
@@ -278,8 +280,8 @@ def _find_material(obj, args):
             raise InputError(f"--material {args.material!r}: no such material in "
                              f"{bpy.data.filepath or 'the current file'} (materials: {names}); pass --new-material "
                              f"to create it")
-    else:
-        material = obj.active_material or bpy.data.materials.get(bake_job.DEFAULT_MATERIAL_NAME)
+    else:  # the object's own, else a new one: never another object's
+        material = obj.active_material
     if material is not None and _linked(material):
         raise InputError(f"--material {material.name!r} {_linked(material)}")
     if not _wears(obj, material) and _linked(obj.data):

@@ -224,3 +224,17 @@ def test_a_damaged_blend_is_refused_with_exit_2(extension_zip, scene_file, tmp_p
     lines = [line for line in result.stderr.splitlines() if line.startswith("chebdiff: error: ")]
     assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
     assert len(lines) == 1 and f"--blend {damaged}: Blender cannot open it" in lines[0], result.stderr
+
+
+def test_an_object_without_material_gets_a_new_one_not_another_objects(empty_scene, bpy_module, capsys):
+    bpy = bpy_module
+    batch = empty_scene.chebdiff_addon.batch
+    dressed = _plane_wearing(bpy, None)
+    assert batch.main(["bake", "--object", "Plane", *SMALL]) == 0, capsys.readouterr().err
+    skin = dressed.active_material
+    record = skin["chebdiff_tables"]
+    bare = _plane_wearing(bpy, None)
+    assert bare.name == "Plane.001"
+    assert batch.main(["bake", "--object", "Plane.001", *SMALL, "--resolution", "31"]) == 0, capsys.readouterr().err
+    assert bare.active_material != skin and bare.active_material.name.startswith("Diffraction Skin.")
+    assert skin["chebdiff_tables"] == record and dressed.active_material == skin
