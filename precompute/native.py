@@ -30,11 +30,16 @@ def exr_call(function, *args, **kwargs):
     """``function(*args, **kwargs)`` with the C++ output captured; raises :class:`NativeError` with what it
     said, or the function's own exception with that line appended."""
     try:
+        sink = tempfile.TemporaryFile()  # closed below, once the descriptors are back
+    except OSError:  # no writable temporary folder: the lines cannot be held, the call still runs
+        return function(*args, **kwargs)
+    try:
         saved = [os.dup(fd) for fd in NATIVE_STREAMS]
     except OSError:  # a stream closed: nothing to protect
+        sink.close()
         return function(*args, **kwargs)
     _flush_python_streams()
-    with tempfile.TemporaryFile() as sink:
+    with sink:
         for fd in NATIVE_STREAMS:
             os.dup2(sink.fileno(), fd)
         try:
