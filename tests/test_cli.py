@@ -423,6 +423,18 @@ def test_openexr_own_lines_do_not_surround_the_error(tmp_path, inputs, args, fra
     assert not list(tmp_path.iterdir())
 
 
+def test_a_missing_tmpdir_still_bakes_and_reads_tables(tmp_path, inputs):
+    """The temporary output lies beside the output, and OpenEXR's lines are only held where TMPDIR allows."""
+    env = dict(os.environ, TMPDIR=str(tmp_path / "missing"))
+    out = tmp_path / "t.exr"
+    for args in (["bake", inputs / "field.npy", "--pixel-size-um", 0.1, *TINY, "--quiet", "--out", out],
+                 ["info", out]):
+        proc = subprocess.run([sys.executable, "-m", "precompute", *map(str, args)], cwd=ROOT, env=env,
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+    assert "chebyshev, L = 2" in proc.stdout and [p.name for p in tmp_path.iterdir()] == ["t.exr"]
+
+
 def test_a_fifo_as_directions_is_refused_without_blocking(tmp_path, inputs):
     fifo = tmp_path / "directions.npy"
     os.mkfifo(fifo)
