@@ -18,6 +18,11 @@ from test_bake_operator import _pixels, _plane
 table_files = test_bad_input.table_files  # the good and broken table files, a fixture
 
 
+def _bad_input_pc(ext):
+    """precompute's modules in the extension's own copy, by name."""
+    return lambda name: test_bad_input._pc(ext, name)
+
+
 def _texture_images(tree, seen=None) -> set:
     """Every image an image-texture node inside ``tree`` (and its groups, recursively) samples."""
     seen = set() if seen is None else seen
@@ -110,3 +115,30 @@ def test_load_tables_during_a_running_bake_is_refused(empty_scene, bpy_module, t
         bake_job.ACTIVE_JOBS.pop(job.material_name, None)
     material.name = "Skin"
     _assert_unchanged(bpy, material, before)
+
+
+def test_a_material_samples_its_tables_and_three_other_images(empty_scene, bpy_module):
+    """The Taylor limit's arithmetic: EEVEE counted 40 samplers for 35 tables with a sun of visible size and a
+    lit world (37 with a point light), two of them its own; the material's tree holds the rest."""
+    import math
+
+    from test_material_render import build_scene
+
+    bpy = bpy_module
+    pc = _bad_input_pc(empty_scene)
+    table_images = empty_scene.chebdiff_addon.table_images
+    L = table_images.GPU_SAMPLERS - table_images.OTHER_SAMPLERS
+    tables = pc("taylor").bake_taylor(pc("procedural").finger_nanostructure(16, 0.05), L=L,
+                                      grid=pc("texgrid").TexelGrid(5), units="physical")
+    material, _, sun = build_scene(bpy, empty_scene, tables, "CYCLES", size=8)
+    material.chebdiff.L = L
+    sun.data.angle = math.radians(10.0)  # a light of visible size: the BRDF's sampling images
+    bpy.context.scene.world.node_tree.nodes["Background"].inputs[0].default_value = (0.2, 0.3, 0.5, 1.0)
+    empty_scene.chebdiff_addon.material.refresh(material, force=True, capture_world=True)
+    sampled = _texture_images(material.node_tree)
+    tables_sampled = {image for image in sampled if image.name.startswith("chebdiff.Skin.T")}
+    assert len(tables_sampled) == L
+    others = sorted(image.name for image in sampled - tables_sampled)
+    assert others == ["chebdiff.Skin.columns", "chebdiff.Skin.pdf", "chebdiff.Skin.rows"]  # + EEVEE's own two
+    with pytest.raises(ValueError, match=f"L {L + 2}: a material samples each table as an image"):
+        table_images.check_renderable("taylor", L + 2, False, "L")
