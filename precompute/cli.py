@@ -2,8 +2,9 @@
 
 Every command checks all of its inputs with :mod:`.validation` before any work
 starts. Every failure prints one line ``error: <value or file>: <problem>`` on
-stderr and exits with 2 (Ctrl-C: 130); nothing is written then, since outputs
-are written under a temporary name and only replace their path when complete.
+stderr and exits with 2 (Ctrl-C: 130, SIGTERM: 143, SIGHUP: 129); nothing is
+written then, since outputs are written under a unique temporary name beside them
+and only replace their path when complete (:mod:`.outputs`).
 ``--quiet`` (no progress bar or summary) goes before or after the subcommand.
 """
 from __future__ import annotations
@@ -205,7 +206,7 @@ def cmd_bake(args) -> int:
     save_tables(tables, out)
     if not args.quiet:
         _summary(f"wrote {out}: {tables.method}, {tables.units} units, L = {tables.count}, {grid.size}² texels, "
-              f"{tables.nbytes() / 2**20:.1f} MiB float32, baked in {seconds:.1f} s")
+                 f"{tables.nbytes() / 2**20:.1f} MiB float32, baked in {seconds:.1f} s")
     return 0
 
 
