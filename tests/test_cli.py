@@ -373,11 +373,12 @@ def test_a_signal_during_the_write_leaves_the_previous_file_and_no_partial(tmp_p
     out, own = tmp_path / "t.exr", tmp_path / "t.exr.partial"
     out.write_bytes(b"previous tables")
     own.write_bytes(b"the user's own file")
-    stall = ("import sys, time, OpenEXR\n"
+    stall = ("import os, sys, time, OpenEXR\n"
+             "report = os.fdopen(os.dup(1), 'w')  # OpenEXR's own stdout is captured during the write\n"
              "class Stalling(OpenEXR.File):\n"
              "    def write(self, path):\n"
              "        super().write(path)\n"
-             "        print('partial written', flush=True)\n"
+             "        print('partial written', file=report, flush=True)\n"
              "        time.sleep(60)\n"
              "OpenEXR.File = Stalling\n"
              "from precompute.cli import main\n"
