@@ -34,6 +34,24 @@ from . import contract
 FORMAT_VERSION = 2
 #: Longest datablock name Blender 4.2 keeps (MAX_ID_NAME − 2, in UTF-8 bytes); longer ones are cut.
 MAX_NAME_BYTES = 63
+#: Images one GPU shader may sample: EEVEE cannot compile a material beyond it ("uses too many samplers
+#: (34/32)", Blender 5.3 on llvmpipe; 32 is also what desktop GPUs' drivers give a fragment shader) and shows
+#: its error colour instead. 27 Taylor tables rendered (32/32), 29 did not.
+GPU_SAMPLERS = 32
+#: Images the material samples besides its tables and w domain: the BRDF's three sampling images (lights of
+#: visible size, the world) and two of EEVEE's own; measured as 37 samplers for 35 tables and a point light,
+#: 40 with a sun of visible size and a lit world.
+OTHER_SAMPLERS = 5
+
+
+def check_renderable(method: str, count: int, has_domain: bool, name: str) -> None:
+    """Refuse tables a material cannot render: more images than one GPU shader samples (raises ValueError)."""
+    most = GPU_SAMPLERS - OTHER_SAMPLERS - int(has_domain)
+    if count > most:
+        odd = most if method != "taylor" or most % 2 else most - 1
+        raise ValueError(f"{name} {count}: a material samples each table as an image, and with its {OTHER_SAMPLERS} "
+                         f"other images at most {GPU_SAMPLERS} fit a GPU shader (EEVEE cannot render more): keep at "
+                         f"most {odd} {method} tables (bake more with python -m precompute for comparisons)")
 
 
 def image_prefix(material_name: str) -> str:
@@ -118,10 +136,13 @@ def prepare(material_name: str, tables: Tables) -> Prepared:
     return Prepared(names, pixels, properties, describe(tables, sampling, names))
 
 
-def _write_image(name: str, rgba: np.ndarray) -> bpy.types.Image:
-    """Create or rewrite the float image ``name`` (same datablock, so node trees keep pointing at it)."""
+def _write_image(name: str, rgba: np.ndarray, shared: bool = False) -> bpy.types.Image:
+    """Create or rewrite the float image ``name`` (same datablock, so node trees keep pointing at it).
+
+    ``shared``: another material's record names the image (a duplicated material), so it is left as it is
+    and a new image is made, under Blender's next free name (``name.001``)."""
     height, width = rgba.shape[:2]
-    image = bpy.data.images.get(name)
+    image = None if shared else bpy.data.images.get(name)
     if image is not None and (not image.is_float or image.source not in {'GENERATED', 'FILE'}
                               or image.library is not None):
         bpy.data.images.remove(image)
@@ -151,21 +172,34 @@ def _write_image(name: str, rgba: np.ndarray) -> bpy.types.Image:
 
 
 def write(material: bpy.types.Material, prepared: Prepared) -> None:
-    """Swap the material's tables for ``prepared`` in one step: images, record, and old images dropped."""
+    """Swap the material's tables for ``prepared`` in one step: images, record, and old images dropped.
+
+    Images are owned by one material: those another material's record also names (a duplicate made by
+    ``material.copy()`` shares its original's) stay with it, and this material gets new ones."""
     previous = record_image_names(tables_record(material))
-    written = []
+    shared = images_used_by_other_materials(material.name)
+    written = {}
     for name, rgba in prepared.pixels.items():
-        image = _write_image(name, rgba)
+        image = _write_image(name, rgba, shared=name in shared)
         for key, value in prepared.properties[name].items():
             image[key] = value
         if contract.TABLES_PROPERTY in image:
             del image[contract.TABLES_PROPERTY]
-        written.append(image.name)
-    text = json.dumps(prepared.record)
-    bpy.data.images[prepared.names["tables"][0]][contract.TABLES_PROPERTY] = text
+        written[name] = image.name
+    record = _renamed(prepared.record, written)
+    text = json.dumps(record)
+    bpy.data.images[record["images"][0]][contract.TABLES_PROPERTY] = text
     material[contract.TABLES_PROPERTY] = text
-    keep = set(written) | images_used_by_other_materials(material.name)
+    keep = set(written.values()) | shared
     remove_own_images(material.name, keep=keep, names=previous - keep)
+
+
+def _renamed(record: dict, names: dict) -> dict:
+    """``record`` naming the images as written (``names``: prepared name → the image's name)."""
+    sampling = record["sampling_images"]
+    return {**record, "images": [names[n] for n in record["images"]],
+            "domain_image": names[record["domain_image"]] if record["domain_image"] else None,
+            "sampling_images": {kind: names[n] for kind, n in sampling.items()}}
 
 
 def remove_own_images(material_name: str, keep: set = frozenset(), names=()) -> int:

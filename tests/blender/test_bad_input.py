@@ -140,12 +140,16 @@ BATCH_CASES = [
     (["--field-size", "100000"], ["--field-size 100000 px: the built-in field's side must be 16–4096 px"]),
     (["--resolution", "1"], ["--resolution 1: must be odd and at least 3"]),
     (["--resolution", "50"], ["--resolution 50: must be odd"]),
-    (["--resolution", "100001"], ["--resolution 100001: a chebyshev bake of 100001² texels", "more than this"]),
+    (["--resolution", "100001"], ["--resolution 100001: a chebyshev bake of 100001² texels", "of memory available"]),
     (["--resolution", "2003"], ["--resolution 2003: the add-on's Table Resolution takes 3–2001"]),
     (["-L", "0"], ["-L 0: a chebyshev bake keeps 1–8 tables"]),
     (["--max-L", "2", "-L", "3"], ["-L 3: the tables hold 2, so L must be 1–2"]),
     (["--max-L", "9"], ["--max-L 9: a chebyshev bake keeps 1–8 tables"]),
     (["--method", "taylor", "--max-L", "4"], ["--max-L 4: Taylor (Method B) tables come as 2N+1"]),
+    # rendered black: more table images than a GPU shader samples (EEVEE: "too many samplers")
+    (["--method", "taylor", "--max-L", "29"], ["--max-L 29: a material samples each table as an image",
+                                               "at most 32 fit a GPU shader", "keep at most 27 taylor tables"]),
+    (["--method", "taylor", "-L", "67"], ["--max-L 67: a material samples each table", "at most 27 taylor"]),
     (["--tolerance", "0"], ["--tolerance 0: an error tolerance relative to the peak must lie in (0, 1]"]),
     (["--tolerance", "1e-7"], ["--tolerance 1e-07: the add-on's Error Tolerance takes 1e-06–1"]),
     # NaN tables before
@@ -163,6 +167,14 @@ BATCH_CASES = [
     (["--save-as", "{nowhere/out.blend}"], ["--save-as ", "does not exist"]),
     (["--save"], ["--save: this file has never been saved"]),
     (["--object", "Nope"], ["--object 'Nope': no such object", "Plane"]),
+    # data lost: a typo in --material made a new material and put it in the object's slot
+    (["--material", "Skinn"], ["--material 'Skinn': no such material", "Skin", "pass --new-material to create it"]),
+    (["--new-material"], ["--new-material: name the material to create with --material NAME"]),
+    # flags ignored or contradicting each other
+    (["--heightfield", ""], ["--heightfield is empty: give a height-field file, or --builtin"]),
+    (["--builtin", "--heightfield", "{field.png}"], ["--builtin and --heightfield: the bake uses one field"]),
+    # argparse's own refusals: one line, no usage lines
+    (["--resolution", "abc"], ["argument --resolution: invalid int value: 'abc'", "--help"]),
 ]
 
 
@@ -190,7 +202,7 @@ def test_batch_refuses_bad_flags_and_changes_nothing(args, fragments, baked, emp
     assert seconds < REFUSAL_SECONDS
     _assert_unchanged(bpy, material, before)
     assert _files(inputs) == files
-    assert "Diffraction Skin" not in bpy.data.materials  # no material created either
+    assert sorted(m.name for m in bpy.data.materials) == ["Skin"]  # no material created either
 
 
 def test_batch_failed_call_leaves_no_values_behind(baked, empty_scene, bpy_module, capsys):
@@ -248,6 +260,7 @@ def _bake_refused(bpy, material, fragments):
     ({"source": 'FILE', "filepath": "{missing.png}"}, ["missing.png: file not found"]),
     ({"source": 'FILE', "filepath": ""}, ["Scan File: no height-field file chosen"]),
     ({"method": 'TAYLOR', "max_L": 2}, ["Highest Quality 2: Taylor (Method B) tables come as 2N+1"]),
+    ({"method": 'TAYLOR', "max_L": 67}, ["Highest Quality 67: a material samples each table as an image"]),
     ({"max_L": 9}, ["Highest Quality 9: a chebyshev bake keeps 1–8 tables"]),
 ])
 def test_bake_refuses_bad_settings_up_front(settings, fragments, baked, bpy_module, inputs):
@@ -311,17 +324,21 @@ def table_files(extension, tmp_path_factory):
     _rewrite(good, folder / "inf_scale.exr", lambda d: d.update(scales=[1.0, 1.0, float("inf")]))
     _rewrite(good, folder / "scene_without_domain.exr", lambda d: d.update(domain="scene"))
     _rewrite(good, folder / "truncated_record.exr", truncate_metadata=True)
+    many = _pc(extension, "taylor").bake_taylor(field, L=29, grid=_pc(extension, "texgrid").TexelGrid(10),
+                                                units="physical")
+    _pc(extension, "tablefile").save_tables(many, folder / "taylor29.exr")
     relative = _pc(extension, "chebyshev").bake_chebyshev(field, max_L=3, grid=_pc(extension, "texgrid").TexelGrid(10))
     _pc(extension, "tablefile").save_tables(relative, folder / "relative.exr")
     return folder
 
 
 @pytest.mark.parametrize("name, fragment", [
-    ("bad_scale.exr", "table 2's coefficients reach"),
+    ("bad_scale.exr", "scale 1e+300: a table's scale is its peak |coefficient|"),
     ("inf_scale.exr", "scales holds NaN or Inf"),
     ("scene_without_domain.exr", "domain 'scene' needs the channels domain.lo and domain.hi"),
     ("truncated_record.exr", "metadata is damaged"),
     ("relative.exr", "these tables are in relative units"),
+    ("taylor29.exr", "L 29: a material samples each table as an image"),
     ("missing.exr", "no such table file"),
 ])
 def test_load_tables_is_all_or_nothing(name, fragment, baked, bpy_module, table_files):
