@@ -69,6 +69,8 @@ JITTER_SCALE = 1.0e4
 #: follows each light's irradiance at the point, so a dim light in the mirror direction still
 #: comes up at least this often (÷ the light count).
 EVEN_CHOICE_SHARE = 0.25
+#: The largest luminance throughput (f cos θi / p) of one BRDF draw (:func:`capped_throughput`).
+MAX_THROUGHPUT = 1.0
 #: The white-noise seed of the light choice (the draws use 100 + j and 200 + j, lights k + 0.01 (j + 1)).
 CHOICE_SEED = 300.0
 
@@ -207,16 +209,33 @@ class _Term:
                        b.vmath("SCALE", self.n, scale=z))
 
     def draws(self) -> list:
-        """The BRDF's draws of this render sample, one per pair: (Light local, Light world, Density, XYZ)."""
+        """The BRDF's draws of this render sample, one per pair: (Light local, Light world, Density, XYZ),
+        the XYZ's luminance throughput capped for physical tables (:func:`capped_throughput`)."""
         if self._draws is None:
             b, self._draws = self.b, []
             for j in range(self.pairs):
                 node = b.group(self._group("sample"), [(0, self.view), (1, _jitter(b, self.position, 100.0 + j)),
                                                        (2, _jitter(b, self.position, 200.0 + j))],
                                name=f"BRDF Draw {j}")
-                light = node.outputs["Light"]
-                self._draws.append((light, self.world(light), node.outputs["Density"], self.lookup(light)))
+                light, density = node.outputs["Light"], node.outputs["Density"]
+                xyz = self.lookup(light)
+                if self.tables["meta"]["units"] == "physical":  # relative units bound no throughput
+                    xyz = capped_throughput(b, xyz, density)
+                self._draws.append((light, self.world(light), density, xyz))
         return self._draws
+
+
+def capped_throughput(b: nodes.Builder, xyz, density):
+    """A BRDF draw's XYZ (f cos θi per unit radiance) scaled so that its luminance throughput
+    Y / density is at most :data:`MAX_THROUGHPUT`.
+
+    A reflection returns at most the light it receives, so a draw whose estimate f cos θi / p
+    exceeds 1 only comes from a density too coarse for the lobe (a narrow specular peak inside
+    one cell of the sampling images): capping it removes the fireflies at the cost of a bias where
+    the estimate could not be trusted anyway."""
+    luminance = b.math("MAXIMUM", b.separate(xyz)[1], 1e-30)
+    scale = b.math("MINIMUM", b.math("DIVIDE", b.math("MULTIPLY", density, MAX_THROUGHPUT), luminance), 1.0)
+    return b.vmath("SCALE", xyz, scale=scale)
 
 
 def _light_group(term: _Term, k: int, obj, data: dict, jitter, brdf, name: str):

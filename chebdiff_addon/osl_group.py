@@ -221,7 +221,7 @@ def terms(b: nodes.Builder, gin, tables: dict, light_layouts: list, pairs: int) 
             term = s.term(sample.outputs["Light"], sample.outputs["Coordinate"], sample.outputs["PdfCoordinate"],
                           weighting=[("Mis", 1), ("LightDensity", sample.outputs["LightDensity"]),
                                      ("Radiance", sample.outputs["Radiance"]),
-                                     ("Addition", draw_term.outputs["Lookup"]),
+                                     ("Addition", draw_term.outputs["CappedLookup"]),
                                      ("AdditionWeight", sample.outputs["HitWeight"]), ("Partial", xyz),
                                      ("Colour", data["colour"])],
                           label=f"Light {k} Term {j}")
@@ -234,7 +234,7 @@ def terms(b: nodes.Builder, gin, tables: dict, light_layouts: list, pairs: int) 
         for j, (direction, draw_term) in enumerate(draws):
             radiance = radiance_of.at(direction.outputs["World"], j)
             node = script_node(b, "chebdiff_world", [
-                ("World", direction.outputs["World"]), ("Lookup", draw_term.outputs["Lookup"]),
+                ("World", direction.outputs["World"]), ("Lookup", draw_term.outputs["CappedLookup"]),
                 ("Density", draw_term.outputs["Density"]), ("OpenSky", open_sky[j]), ("Pairs", float(pairs)),
                 ("Radiance", radiance), ("Partial", total)] + s.colour, label=f"World {j}")
             total = node.outputs["RGBSum"]

@@ -45,6 +45,7 @@ def test_shadow_rays_and_jitter_match_the_node_path():
     assert osl["CHEBDIFF_FAR"] == module_constant(contract, "FAR_DISTANCE")
     group = ROOT / "chebdiff_addon" / "diffraction_group.py"
     assert osl["CHEBDIFF_JITTER_SCALE"] == module_constant(group, "JITTER_SCALE")
+    assert osl["CHEBDIFF_MAX_THROUGHPUT"] == module_constant(group, "MAX_THROUGHPUT")
 
 
 def test_light_type_codes_are_the_light_scripts():
@@ -59,5 +60,6 @@ def test_light_type_codes_are_the_light_scripts():
 
 def test_the_reader_sees_every_define():
     """The parser finds the constants it checks (a renamed or reformatted #define would hide one)."""
-    assert {"CHEBDIFF_EPS", "CHEBDIFF_FAR", "CHEBDIFF_JITTER_SCALE"} <= set(defines(OSL_HEADER))
+    assert {"CHEBDIFF_EPS", "CHEBDIFF_FAR", "CHEBDIFF_JITTER_SCALE", "CHEBDIFF_MAX_THROUGHPUT"} <= set(
+        defines(OSL_HEADER))
     assert "CHEBDIFF_EPS" in defines(GLSL)

@@ -322,3 +322,34 @@ def test_a_flat_skin_reflects_a_near_sphere_light_like_a_fresnel_mirror(osl, emp
           f"{seen.sum()} pixels")
     assert seen.sum() >= 20
     assert abs(total - 1.0) <= 0.03
+
+
+@pytest.mark.parametrize("engine", ["nodes", "osl", "eevee"])
+def test_no_fireflies_under_a_white_world(engine, empty_scene, bpy_module, tmp_path):
+    """A skin as created (a mirror-flat field: the narrowest lobe the BRDF's sampling images must
+    find) under a uniform white world of radiance 1: at 16 samples and at 256 no pixel exceeds 1
+    (nothing here can be brighter than the world; a rare huge draw shows up as more samples are
+    taken) and the 99.9th percentile at 16 stays within 3× the converged render's."""
+    bpy = bpy_module
+    pkg = empty_scene
+    material, _ = scene_without_sun(bpy, pkg, flat_tables(pkg, 20.0), osl=engine == "osl", size=32)
+    material.chebdiff.strength = 1.0
+    scene = bpy.context.scene
+    if engine == "eevee":
+        scene.render.engine = eevee_engine(bpy)
+    scene.world.node_tree.nodes["Background"].inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    weights = rec709_luminance()
+
+    def render(samples: int, name: str):
+        if engine == "eevee":
+            scene.eevee.taa_render_samples = samples
+        else:
+            scene.cycles.samples = samples
+        return render_pixels(bpy, tmp_path / f"{name}.exr") @ weights
+
+    quick, converged = render(16, "quick"), render(256, "converged")
+    print(f"white world/{engine}: 16 samples max {quick.max():.3f}, p99.9 {np.quantile(quick, 0.999):.3f}; "
+          f"converged p99.9 {np.quantile(converged, 0.999):.3f}, mean {converged.mean():.4f}")
+    assert np.isfinite(quick).all() and quick.max() <= 1.0 and converged.max() <= 1.0
+    assert np.quantile(quick, 0.999) <= 3.0 * np.quantile(converged, 0.999)
