@@ -69,8 +69,10 @@ JITTER_SCALE = 1.0e4
 #: follows each light's irradiance at the point, so a dim light in the mirror direction still
 #: comes up at least this often (÷ the light count).
 EVEN_CHOICE_SHARE = 0.25
-#: The largest luminance throughput (f cos θi / p) of one BRDF draw (:func:`capped_throughput`).
-MAX_THROUGHPUT = 1.0
+#: The largest luminance throughput (f cos θi / p) of one BRDF draw (:func:`capped_throughput`): an
+#: exact estimate is the albedo (≤ 1); the margin keeps the bias of a merely coarse density below
+#: 0.5 % (a white world's total, measured) while a draw 10–1000× off is cut.
+MAX_THROUGHPUT = 4.0
 #: The white-noise seed of the light choice (the draws use 100 + j and 200 + j, lights k + 0.01 (j + 1)).
 CHOICE_SEED = 300.0
 
@@ -229,10 +231,10 @@ def capped_throughput(b: nodes.Builder, xyz, density):
     """A BRDF draw's XYZ (f cos θi per unit radiance) scaled so that its luminance throughput
     Y / density is at most :data:`MAX_THROUGHPUT`.
 
-    A reflection returns at most the light it receives, so a draw whose estimate f cos θi / p
-    exceeds 1 only comes from a density too coarse for the lobe (a narrow specular peak inside
-    one cell of the sampling images): capping it removes the fireflies at the cost of a bias where
-    the estimate could not be trusted anyway."""
+    A reflection returns at most the light it receives, so a draw whose estimate f cos θi / p is
+    several times 1 only comes from a density too coarse for the lobe (a narrow specular peak
+    inside one cell of the sampling images): capping it removes the fireflies at the cost of a
+    small bias where the estimate could not be trusted anyway."""
     luminance = b.math("MAXIMUM", b.separate(xyz)[1], 1e-30)
     scale = b.math("MINIMUM", b.math("DIVIDE", b.math("MULTIPLY", density, MAX_THROUGHPUT), luminance), 1.0)
     return b.vmath("SCALE", xyz, scale=scale)

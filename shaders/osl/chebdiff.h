@@ -21,7 +21,7 @@
 /* Distance of a sun's and the world's shadow-ray target. */
 #define CHEBDIFF_FAR 1.0e6
 /* The largest luminance throughput of one BRDF draw (diffraction_group.MAX_THROUGHPUT). */
-#define CHEBDIFF_MAX_THROUGHPUT 1.0
+#define CHEBDIFF_MAX_THROUGHPUT 4.0
 
 /* A uniform number in [0, 1): a hash of the shading position (new at every render sample,
  * as the position moves inside the pixel) and of a seed that tells draws apart. */
