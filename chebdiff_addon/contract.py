@@ -43,6 +43,8 @@ OWNED_NODES = {
     "add": "chebdiff Add",
     "tangent": "chebdiff Tangent",
     "output": "chebdiff Output",
+    "eevee_add": "chebdiff EEVEE Add",
+    "eevee_output": "chebdiff EEVEE Output",
 }
 
 #: Lights one diffraction group evaluates; beyond it the brightest at the object are kept.

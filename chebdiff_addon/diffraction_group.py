@@ -31,7 +31,7 @@ import json
 
 import bpy
 
-from . import colour, contract, light_samples, lights, nodes, osl_group, table_lookup
+from . import colour, contract, light_loop, light_samples, lights, nodes, osl_group, table_lookup
 
 INPUTS = [
     ("Normal", "NodeSocketVector", (0.0, 0.0, 0.0), {"hide_value": True}),
@@ -248,10 +248,13 @@ class _Terms:
         self.b, self.weight, self.luminance = b, weight, luminance
         self.shader = self.colour = None
 
-    def add(self, rgb) -> None:
+    def add(self, rgb):
+        """Add a term in the working space; returns it mapped and × Strength × Mask."""
         b = self.b
-        self.add_mapped(b.vmath("SCALE", b.group(gamut_group(), [(0, rgb), (1, self.luminance)]).outputs[0],
-                                scale=self.weight))
+        mapped = b.vmath("SCALE", b.group(gamut_group(), [(0, rgb), (1, self.luminance)]).outputs[0],
+                         scale=self.weight)
+        self.add_mapped(mapped)
+        return mapped
 
     def add_mapped(self, mapped) -> None:
         """Add a term already in the gamut and × Strength × Mask."""
@@ -268,6 +271,24 @@ class _Terms:
         return self.shader, self.colour
 
 
+def _gate(b: nodes.Builder, shader):
+    """``shader`` for every ray but diffuse ones (the term is a BRDF's glossy reflection)."""
+    light_path = b.node("ShaderNodeLightPath")
+    return b.node("ShaderNodeMixShader", [(0, light_path.outputs["Is Diffuse Ray"]), (1, shader)]).outputs[0]
+
+
+def _eevee_shader(b: nodes.Builder, gin, tables: dict, luminance, weight, world_mapped):
+    """The ``EEVEE Shader`` output's closure: the light loop's term (:mod:`.light_loop`) + the
+    world's term of the node path (None in an OSL build, whose world is a script)."""
+    t, bt, n, position, view_world = _frame(b, gin)
+    frame = (t, bt, n, position, b.local(view_world, t, bt, n), gin.outputs["F0"])
+    shader = light_loop.shader(b, frame, tables, xyz_group(), gamut_group(), luminance, weight)
+    if world_mapped is not None:
+        world = b.node("ShaderNodeEmission", [(0, world_mapped), (1, 1.0)]).outputs[0]
+        shader = b.node("ShaderNodeAddShader", [(0, shader), (1, world)]).outputs[0]
+    return _gate(b, shader)
+
+
 def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_samples: int) -> None:
     """(Re)build ``group``'s inside for ``tables`` and ``light_layouts``.
 
@@ -277,8 +298,11 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     ``path``: 'OSL' (:mod:`.osl_group`: script nodes, shadows traced) or 'NODES'; ``mode`` (the
     node path's): 'LINEAR' or 'MANUAL' (:mod:`.table_lookup`);
     ``soft_samples``: the light and BRDF draws per render sample for lights of visible size.
+    Where EEVEE has the light loop (:func:`.light_loop.available`) the group also has the
+    ``EEVEE Shader`` output.
     """
-    nodes.rebuild_group(group, INPUTS, OUTPUTS)
+    loop = light_loop.available()
+    nodes.rebuild_group(group, INPUTS, OUTPUTS + ([(light_loop.OUTPUT, "NodeSocketShader")] if loop else []))
     b = nodes.Builder(group)
     gin, gout = nodes.group_io(group, b)
     weight = b.math("MULTIPLY", gin.outputs["Strength"], gin.outputs["Mask"])
@@ -286,6 +310,7 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     terms = _Terms(b, weight, luminance)
     world = tables.get("world")
     pairs = pairs_needed(light_layouts, soft_samples, world is not None)
+    world_mapped = None
     if tables["images"] and path == "OSL":
         for mapped in osl_group.terms(b, gin, tables, light_layouts, pairs):
             terms.add_mapped(mapped)
@@ -297,12 +322,12 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
             light_xyz = _light(term, k, obj, layout, data)
             terms.add(b.vmath("MULTIPLY", b.group(to_rgb, [(0, light_xyz)]).outputs[0], data["colour"]))
         if world is not None:
-            terms.add(_world(term, world, to_rgb))
+            world_mapped = terms.add(_world(term, world, to_rgb))
     shader, colour_total = terms.outputs()
-    light_path = b.node("ShaderNodeLightPath")
-    gate = b.node("ShaderNodeMixShader", [(0, light_path.outputs["Is Diffuse Ray"]), (1, shader)])
-    group.links.new(gate.outputs[0], gout.inputs["Shader"])
+    group.links.new(_gate(b, shader), gout.inputs["Shader"])
     group.links.new(colour_total, gout.inputs["Colour"])
+    if loop and tables["images"]:
+        group.links.new(_eevee_shader(b, gin, tables, luminance, weight, world_mapped), gout.inputs[light_loop.OUTPUT])
     b.finish(gout)
     group[contract.GROUP_PROPERTY] = json.dumps(build_record(tables, light_layouts, path, mode, soft_samples))
 
@@ -316,6 +341,7 @@ def build_record(tables: dict, light_layouts: list, path: str, mode: str, soft_s
         "world": tables["world"].get(contract.WORLD_SIGNATURE_PROPERTY) if tables.get("world") is not None else None,
         "meta": tables["meta"], "L": tables["L"], "path": path, "mode": mode, "soft_samples": soft_samples,
         "format": FORMAT_VERSION, "osl": osl_group.digest() if path == "OSL" else None,
+        "light_loop": light_loop.available(),
         "space": colour.scene_working_space(),
         "lights": [lights.signature(obj, layout) for obj, layout in light_layouts],
     }

@@ -19,7 +19,7 @@ import math
 
 import bpy
 
-from . import colour, contract, diffraction_group, lights, nodes, table_images, table_lookup, world_light
+from . import colour, contract, diffraction_group, light_loop, lights, nodes, table_images, table_lookup, world_light
 
 #: Owned node names (contract.OWNED_NODES).
 GROUP_NODE = contract.OWNED_NODES["group"]
@@ -135,6 +135,7 @@ def refresh(material, scene=None, force: bool = False, capture_world: bool = Fal
     _note_problem(material, problem)
     current = node.node_tree
     if not force and current is not None and diffraction_group.built_record(current) == record:
+        light_loop.link_material(material)
         return False
     shared = None if force else _group_with(record)
     if shared is not None:
@@ -148,6 +149,7 @@ def refresh(material, scene=None, force: bool = False, capture_world: bool = Fal
         diffraction_group.build(group, tables, layouts, path, mode, record["soft_samples"])
         _point_at(node, group)
         built = True
+    light_loop.link_material(material)
     update_values(material)
     remove_unused_groups()
     return built

@@ -14,7 +14,7 @@ import json
 
 import bpy
 
-from . import material, screen, world_light
+from . import light_loop, material, screen, world_light
 
 _built: dict[str, str] = {}
 
@@ -37,6 +37,8 @@ def scene_state(scene) -> str:
 
 def sync_scene(scene) -> int:
     """Rebuild what changed in ``scene``; returns the number of groups rebuilt."""
+    for skin in material.scene_skins(scene):
+        light_loop.link_material(skin)  # follows the artist's rewiring; writes only what differs
     state = scene_state(scene)
     if _built.get(scene.name_full) == state:
         return 0
