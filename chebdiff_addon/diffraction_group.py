@@ -277,12 +277,12 @@ def _gate(b: nodes.Builder, shader):
     return b.node("ShaderNodeMixShader", [(0, light_path.outputs["Is Diffuse Ray"]), (1, shader)]).outputs[0]
 
 
-def _eevee_shader(b: nodes.Builder, gin, tables: dict, luminance, weight, world_mapped):
+def _eevee_shader(term: _Term, luminance, weight, world_mapped):
     """The ``EEVEE Shader`` output's closure: the light loop's term (:mod:`.light_loop`) + the
-    world's term of the node path (None in an OSL build, whose world is a script)."""
-    t, bt, n, position, view_world = _frame(b, gin)
-    frame = (t, bt, n, position, b.local(view_world, t, bt, n), gin.outputs["F0"])
-    shader = light_loop.shader(b, frame, tables, xyz_group(), gamut_group(), luminance, weight)
+    world's term of the node path (``world_mapped``, None without a world)."""
+    b = term.b
+    frame = (term.t, term.bt, term.n, term.position, term.view, term.f0)
+    shader = light_loop.shader(b, frame, term.tables, xyz_group(), gamut_group(), luminance, weight)
     if world_mapped is not None:
         world = b.node("ShaderNodeEmission", [(0, world_mapped), (1, 1.0)]).outputs[0]
         shader = b.node("ShaderNodeAddShader", [(0, shader), (1, world)]).outputs[0]
@@ -298,10 +298,10 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     ``path``: 'OSL' (:mod:`.osl_group`: script nodes, shadows traced) or 'NODES'; ``mode`` (the
     node path's): 'LINEAR' or 'MANUAL' (:mod:`.table_lookup`);
     ``soft_samples``: the light and BRDF draws per render sample for lights of visible size.
-    Where EEVEE has the light loop (:func:`.light_loop.available`) the group also has the
-    ``EEVEE Shader`` output.
+    Built for EEVEE where it has the light loop (:func:`.light_loop.wanted`), the group also has
+    the ``EEVEE Shader`` output.
     """
-    loop = light_loop.available()
+    loop = light_loop.wanted(mode)
     nodes.rebuild_group(group, INPUTS, OUTPUTS + ([(light_loop.OUTPUT, "NodeSocketShader")] if loop else []))
     b = nodes.Builder(group)
     gin, gout = nodes.group_io(group, b)
@@ -310,7 +310,7 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     terms = _Terms(b, weight, luminance)
     world = tables.get("world")
     pairs = pairs_needed(light_layouts, soft_samples, world is not None)
-    world_mapped = None
+    eevee = None
     if tables["images"] and path == "OSL":
         for mapped in osl_group.terms(b, gin, tables, light_layouts, pairs):
             terms.add_mapped(mapped)
@@ -321,13 +321,13 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
             data = lights.light_nodes(b, k, obj)
             light_xyz = _light(term, k, obj, layout, data)
             terms.add(b.vmath("MULTIPLY", b.group(to_rgb, [(0, light_xyz)]).outputs[0], data["colour"]))
-        if world is not None:
-            world_mapped = terms.add(_world(term, world, to_rgb))
+        world_mapped = terms.add(_world(term, world, to_rgb)) if world is not None else None
+        eevee = _eevee_shader(term, luminance, weight, world_mapped) if loop else None
     shader, colour_total = terms.outputs()
     group.links.new(_gate(b, shader), gout.inputs["Shader"])
     group.links.new(colour_total, gout.inputs["Colour"])
-    if loop and tables["images"]:
-        group.links.new(_eevee_shader(b, gin, tables, luminance, weight, world_mapped), gout.inputs[light_loop.OUTPUT])
+    if eevee is not None:
+        group.links.new(eevee, gout.inputs[light_loop.OUTPUT])
     b.finish(gout)
     group[contract.GROUP_PROPERTY] = json.dumps(build_record(tables, light_layouts, path, mode, soft_samples))
 
@@ -341,7 +341,7 @@ def build_record(tables: dict, light_layouts: list, path: str, mode: str, soft_s
         "world": tables["world"].get(contract.WORLD_SIGNATURE_PROPERTY) if tables.get("world") is not None else None,
         "meta": tables["meta"], "L": tables["L"], "path": path, "mode": mode, "soft_samples": soft_samples,
         "format": FORMAT_VERSION, "osl": osl_group.digest() if path == "OSL" else None,
-        "light_loop": light_loop.available(),
+        "light_loop": light_loop.wanted(mode),
         "space": colour.scene_working_space(),
         "lights": [lights.signature(obj, layout) for obj, layout in light_layouts],
     }

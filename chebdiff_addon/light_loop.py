@@ -5,8 +5,8 @@ Light Accumulation node's Light inputs is evaluated once per light, with Light E
 (direction, shape-integrated irradiance, spot cone and influence cut-off), Light Info (colour,
 power) and Shadow Raycast (EEVEE's own shadow maps) for that light. Cycles has no such loop
 (there these nodes render black), so the diffraction group keeps its node path for Cycles and
-for older Blender, and on 5.3+ adds a second output, ``EEVEE Shader``: the loop's term plus
-the world's term of the node path. The material carries both through two outputs, the
+for older Blender, and when built for EEVEE on 5.3+ adds a second output, ``EEVEE Shader``:
+the loop's term plus the world's term of the node path. The material carries both through two outputs, the
 artist's (every engine, Cycles uses it) and an owned one with target EEVEE
 (:func:`link_material`).
 
@@ -45,6 +45,13 @@ EEVEE_OUTPUT_NODE = contract.OWNED_NODES["eevee_output"]
 def available() -> bool:
     """True on a Blender whose EEVEE has the light-loop nodes (5.3 and later)."""
     return bpy.app.version >= (5, 3, 0) and all(hasattr(bpy.types, name) for name in LOOP_NODES)
+
+
+def wanted(mode: str) -> bool:
+    """Whether a diffraction group built for this filter ``mode`` gets the ``EEVEE Shader``:
+    'MANUAL' is the mode of every engine but Cycles (:func:`.material.render_path`), so Cycles'
+    groups stay as they are and an EEVEE group keeps its node path for Cycles and older EEVEE."""
+    return mode == "MANUAL" and available()
 
 
 def shader(b: nodes.Builder, frame, tables: dict, to_rgb, gamut, luminance, weight):

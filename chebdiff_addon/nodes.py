@@ -224,15 +224,19 @@ def clear_tree(tree) -> None:
 
 def rebuild_group(group, inputs, outputs) -> None:
     """Empty ``group`` and give it exactly this interface; the nodes using it keep their links
-    and values for sockets whose name and type stay the same."""
+    and values for the sockets that stay (the same name at the same place, and every one before
+    it on its side)."""
     clear_tree(group)
-    # Names, not socket types: a subtype (FACTOR, ANGLE) changes the stored type name.
-    items = [item for item in group.interface.items_tree if item.item_type == 'SOCKET']
-    if all([i.name for i in items if i.in_out == side] == [e[0] for e in entries]
-           for side, entries in (("INPUT", inputs), ("OUTPUT", outputs))):
-        return
-    group.interface.clear()
-    _add_interface(group, inputs, outputs)
+    for side, entries in (("INPUT", inputs), ("OUTPUT", outputs)):
+        # Names, not socket types: a subtype (FACTOR, ANGLE) changes the stored type name.
+        items = [item for item in group.interface.items_tree if item.item_type == 'SOCKET' and item.in_out == side]
+        names, wanted = [item.name for item in items], [entry[0] for entry in entries]
+        kept = 0
+        while kept < min(len(names), len(wanted)) and names[kept] == wanted[kept]:
+            kept += 1
+        for item in items[kept:]:
+            group.interface.remove(item)
+        _add_interface(group, entries[kept:] if side == "INPUT" else [], entries[kept:] if side == "OUTPUT" else [])
 
 
 def remove_socket_drivers(tree, data_path: str) -> None:

@@ -3,7 +3,7 @@
 Both draw the same content for the material being edited (Properties) or the active
 object's active material (sidebar): the nanostructure, the appearance, the quality with
 its estimated error and memory, and the lights the term uses. What a render path cannot
-do (shadows in EEVEE and in Cycles without OSL) is said in one line. Settings for
+do (shadows in Cycles without OSL and in EEVEE before Blender 5.3) is said in one line. Settings for
 researchers (method, angle range, spectrum, scene fit) sit in the closed "Advanced"
 subpanel. Drawing only reads: every number shown was computed by a bake, a check or a
 handler.
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import bake_job, contract, material as skin, scene_analysis, table_images, uv_check
+from . import bake_job, contract, light_loop, material as skin, scene_analysis, table_images, uv_check
 
 
 def _progress(layout, fraction: float, text: str) -> None:
@@ -20,7 +20,10 @@ def _progress(layout, fraction: float, text: str) -> None:
 
 
 def _note(layout, text: str, icon: str = 'INFO') -> None:
-    """One short line; longer text is cut at a word and ends with an ellipsis (the console has it all)."""
+    """One short line (none for no text); longer text is cut at a word and ends with an ellipsis (the
+    console has it all)."""
+    if not text:
+        return
     if len(text) > 70:
         text = text[:67].rsplit(" ", 1)[0] + "…"
     layout.label(text=text, icon=icon)
@@ -78,10 +81,19 @@ def draw_appearance(layout, context, s, material) -> None:
     if left_out:
         _note(box, f"{left_out} more lights are left out: the {contract.MAX_LIGHTS} brightest at the object are used",
               'ERROR')
-    path, _ = skin.render_path(scene)
-    if path != "OSL":
-        _note(box, "Not shadowed here: shadows need Cycles with Open Shading Language", 'INFO')
+    _note(box, shadow_note(scene), 'INFO')
     box.prop(s, "soft_samples")
+
+
+def shadow_note(scene) -> str:
+    """Who shadows the term on this engine and Blender, in one line."""
+    if scene.render.engine == "CYCLES":
+        if skin.render_path(scene)[0] == "OSL":
+            return ""
+        return "Not shadowed here: Cycles with OSL or EEVEE in Blender 5.3+ shadow it"
+    if light_loop.available():
+        return "Shadowed by EEVEE; lights of visible size are seen at their centre"
+    return "Not shadowed here: EEVEE shadows it from Blender 5.3, Cycles with OSL"
 
 
 def draw_quality(layout, s, material, record, running: bool) -> None:

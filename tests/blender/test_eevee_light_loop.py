@@ -23,6 +23,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_material_render import (  # noqa: E402
+    L_USED,
     bake_tables,
     build_scene,
     compare,
@@ -33,6 +34,7 @@ from test_material_render import (  # noqa: E402
     rec709_luminance,
     render_pixels,
     sun_direction,
+    to_pixels,
 )
 
 pytestmark = pytest.mark.slow
@@ -94,11 +96,51 @@ def shadow_ratios(shadowed, open_, under, outside, expected_peak: float) -> tupl
             float(y_shadowed[outside & lit].sum() / y_open[outside & lit].sum()))
 
 
+def area_references(tables, area, steps: int = 16):
+    """(the loop's model, the exact term) of a square area light at the pixels, by quadrature over it.
+
+    The loop's model: ``Tables.evaluate`` toward the light's centre × E⊥, the irradiance on a
+    plane facing the centre. The exact term (what the node path's samples converge to):
+    ∫ ``Tables.evaluate``(ωi) L_e cos θl / d² dA over the light, L_e = P / (π A).
+    """
+    points, frame, wv, hit = pixel_geometry(SIZE)
+    m = np.array(area.matrix_world)
+    size = area.data.size
+    offsets = (np.arange(steps) + 0.5) / steps * size - 0.5 * size
+    su, sv = np.meshgrid(offsets, offsets)
+    samples = m[:3, 3] + su.reshape(-1, 1) * m[:3, 0] + sv.reshape(-1, 1) * m[:3, 1]
+    emit = -m[:3, 2]
+    radiance = area.data.energy / (math.pi * size * size)
+    d_area = (size / steps) ** 2
+    flat_points, view = points.reshape(-1, 3), wv.reshape(-1, 3)
+    to_local = frame[0, 0].T
+
+    def evaluate(wi_world):
+        return tables.evaluate(wi_world @ to_local, view, L=L_USED, f0=0.04)
+
+    to_centre = m[:3, 3] - flat_points
+    centre_dir = to_centre / np.linalg.norm(to_centre, axis=-1, keepdims=True)
+    facing = np.zeros(len(flat_points))
+    exact = np.zeros((len(flat_points), 3))
+    for sample in samples:
+        to_light = sample - flat_points
+        d2 = (to_light**2).sum(-1)
+        wi = to_light / np.sqrt(d2)[:, None]
+        weight = radiance * np.clip(-(wi @ emit), 0.0, None) / d2 * d_area
+        facing += weight * np.clip((wi * centre_dir).sum(-1), 0.0, None)
+        exact += evaluate(wi) * weight[:, None]
+    centre = evaluate(centre_dir) * facing[:, None]
+    shape = exact.reshape(points.shape)
+    return (to_pixels([(centre.reshape(points.shape), (1.0, 1.0, 1.0))], hit),
+            to_pixels([(shape, (1.0, 1.0, 1.0))], hit))
+
+
 # --------------------------------------------------------------------------- the material's outputs
 
 def test_outputs_per_engine(empty_scene, bpy_module, tables):
-    """5.3+: an owned EEVEE output (the group's EEVEE Shader + the artist's shading) beside the
-    untouched output Cycles renders; older Blender: neither the output nor the group socket."""
+    """EEVEE 5.3+: an owned EEVEE output (the group's EEVEE Shader + the artist's shading) beside
+    the untouched output Cycles renders; Cycles and older Blender: neither the output nor the
+    group socket."""
     bpy = bpy_module
     pkg = empty_scene
     material, _, _ = build_scene(bpy, pkg, tables, eevee_engine(bpy), size=8)
@@ -128,6 +170,13 @@ def test_outputs_per_engine(empty_scene, bpy_module, tables):
     pkg.chebdiff_addon.material.refresh(material, force=True)
     assert [n for n in tree.nodes if n.name.startswith(owned["eevee_output"])] == [eevee_output]
     assert eevee_add.inputs[1].links[0].from_socket == group.outputs["EEVEE Shader"]
+    # Cycles' group is the node path alone, and the EEVEE output goes with the loop.
+    bpy.context.scene.render.engine = "CYCLES"
+    bpy.context.view_layer.update()
+    pkg.chebdiff_addon.material_sync.sync_scene(bpy.context.scene)
+    assert "EEVEE Shader" not in group.outputs
+    assert owned["eevee_output"] not in tree.nodes and owned["eevee_add"] not in tree.nodes
+    assert "ShaderNodeLightAccumulation" not in {node.bl_idname for node in diffraction_tree(material).nodes}
 
 
 # --------------------------------------------------------------------------- renders
@@ -160,15 +209,19 @@ def test_area_light_is_shadowed(loop_scene, bpy_module, tables, tmp_path):
     bpy.data.objects.remove(sun)
     d = sun_direction()
     data = bpy.data.lights.new("Area", "AREA")
-    data.size, data.energy = 0.5, 30.0
+    data.size, data.energy = 0.5, 100.0
     area = bpy.data.objects.new("Area", data)
     area.location = tuple(3.0 * d)
     area.rotation_euler = (0.0, math.radians(25.0), 0.0)  # −Z toward the plane's centre
     bpy.context.scene.collection.objects.link(area)
     bpy.context.view_layer.update()
     open_ = render_pixels(bpy, tmp_path / "open.exr")
-    peak = float(luminance(open_).max())
-    assert peak > 0.05
+    centre, shape = area_references(tables, area)
+    seen_at_centre, integrated = compare(open_, centre), compare(open_, shape)
+    print(f"eevee light loop, area light against its centre's direction: {seen_at_centre}")
+    print(f"eevee light loop, area light against the integral over its shape: {integrated}")
+    assert seen_at_centre["peak"] > 0.05 and seen_at_centre["ok"], seen_at_centre
+    peak = seen_at_centre["peak"]
     edge = 0.0
     # The occluder's edge on the line from the light's centre to the plane's edge x = edge.
     x_edge = edge + (area.location.x - edge) * OCCLUDER_HEIGHT / area.location.z

@@ -112,8 +112,7 @@ def test_a_flat_skin_reflects_like_a_fresnel_mirror(sigma_s_um, empty_scene, bpy
 
 def user_state(material) -> tuple[set, dict]:
     """(links touching a node the add-on does not own, every such node's input values)."""
-    owned = set(material.node_tree.nodes.keys()) & {"chebdiff Diffraction", "chebdiff Tangent", "chebdiff Add",
-                                                   "chebdiff Output", "chebdiff Base"}
+    owned = {name for name in material.node_tree.nodes.keys() if name.startswith("chebdiff ")}
     user = {n.name for n in material.node_tree.nodes} - owned
     links = {(link.from_node.name, link.from_socket.identifier, link.to_node.name, link.to_socket.identifier)
              for link in material.node_tree.links if link.from_node.name in user or link.to_node.name in user}

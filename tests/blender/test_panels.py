@@ -98,13 +98,15 @@ def test_panel_before_and_after_bake_and_fit(empty_scene, bpy_module):
     assert ("prop", "error_tolerance") in log and ("operator", "chebdiff.remove_skin") in log
     assert "Estimated error" in text and "of the brightest reflection" in text
     assert "Texture memory" in text and "Lit by 1 light of the scene" in text
-    assert "Not shadowed here" in text  # Cycles without OSL
+    eevee_shadows = ext.chebdiff_addon.light_loop.available()  # EEVEE (the factory engine) 5.3+
+    assert ("Shadowed by EEVEE" in text) == eevee_shadows and ("Not shadowed here" in text) != eevee_shadows
     assert ("label", "µm") in log  # the unit beside the length, not in its name
     assert all(len(t) <= 70 for kind, t in log if kind == "label"), "a warning longer than one short line"
     advanced = _draw_advanced(bpy, ext, material)
     assert "float32" in _texts(advanced) and "float16" in _texts(advanced)
     assert ("operator", "chebdiff.check_coverage") not in advanced  # all-angle tables: nothing to check
     scene.render.engine = 'CYCLES'
+    assert "Not shadowed here" in _texts(_draw(bpy, ext, material))  # Cycles without OSL
     scene.cycles.shading_system = True
     assert "Not shadowed here" not in _texts(_draw(bpy, ext, material))
 
