@@ -11,7 +11,10 @@ Interface (what artists connect; documented in the README):
   glossy rays, not by diffuse rays, never sampled as a light) and ``Colour`` (the same
   radiance as a colour). For compositing, the term is the render's Emission pass; the
   Colour output into an AOV Output also works, but in Cycles without OSL an AOV is compiled
-  in one piece, which more than a few lights of visible size overflow (see :class:`_Terms`).
+  in one piece, which more than a few lights of visible size overflow (see :class:`_Terms`);
+  built for EEVEE on Blender 5.3+ also ``EEVEE Shader`` (the term per light in EEVEE's light
+  loop, shadowed, + the world's term: :mod:`.light_loop`), which an owned Material Output with
+  target EEVEE renders.
 
 Inside, for each light the render uses (:func:`.lights.render_lights`, at most
 ``contract.MAX_LIGHTS``): the light's driven data, one light-sample group per sample
