@@ -62,6 +62,8 @@ def shader(b: nodes.Builder, frame, tables: dict, to_rgb, gamut, luminance, weig
     groups; ``luminance``: the working space's Y row; ``weight``: Strength × Mask.
     """
     t, bt, n, position, view, f0 = frame
+    # The direction first (an evaluation whose Factor is unused skips EEVEE's shape integral), then
+    # the irradiance at a normal along it: the shape's integral facing the light.
     centre = b.node("ShaderNodeLightEvaluation", [("Position", position)], name="Light Loop Direction")
     direction = centre.outputs["Direction"]
     facing = b.node("ShaderNodeLightEvaluation", [("Position", position), ("Normal", direction)],
