@@ -174,13 +174,10 @@ class _Term:
         return self._draws
 
 
-def _light_group(term: _Term, k: int, obj, data: dict, jitter, brdf, name: str):
-    """The light's group node (:mod:`.light_samples`) for one draw."""
-    b = term.b
+def _light_group(term: _Term, group, inputs: list, jitter, brdf, name: str):
+    """A light group node (:mod:`.light_samples`) with these shape inputs, for one draw."""
     common = [("Tangent", term.t), ("Bitangent", term.bt), ("Normal", term.n), ("Position", term.position)]
-    inputs = light_samples.shape_inputs(obj, data)
-    group = light_samples.light_group(obj.data)
-    return b.group(group, common + inputs + [("Jitter", jitter), ("BRDF Direction", brdf)], name=name)
+    return term.b.group(group, common + inputs + [("Jitter", jitter), ("BRDF Direction", brdf)], name=name)
 
 
 def _power_weight(b: nodes.Builder, density, other):
@@ -190,18 +187,16 @@ def _power_weight(b: nodes.Builder, density, other):
     return b.math("DIVIDE", density, denominator)
 
 
-def _light(term: _Term, k: int, obj, layout: str, data: dict):
-    """XYZ of light ``k``: its centre (layout POINT), or multiple importance sampling of its shape."""
+def _shape_integral(term: _Term, group, inputs: list, seed: float, name: str, hits=None):
+    """XYZ of a light of visible size by multiple importance sampling: per BRDF draw, one point drawn
+    on the light and the draw itself, power heuristic. ``hits``: per draw, where the draw's Hit goes."""
     b = term.b
-    if layout == "POINT":
-        centre = (0.5, 0.5, 0.0) if obj.data.type == "AREA" else (0.0, 0.0, 0.0)
-        node = _light_group(term, k, obj, data, centre, (0.0, 0.0, 0.0), f"Light {k} Sample")
-        return b.vmath("SCALE", term.lookup(node.outputs["Light"]), scale=node.outputs["Irradiance"])
     total = None
     for j, (_, draw_world, draw_density, draw_xyz) in enumerate(term.draws()):
-        node = _light_group(term, k, obj, data, _jitter(b, term.position, k + 0.01 * (j + 1)), draw_world,
-                            f"Light {k} Sample {j}")
-        term.hits[j].append(node.outputs["Hit"])
+        node = _light_group(term, group, inputs, _jitter(b, term.position, seed + 0.01 * (j + 1)), draw_world,
+                            f"{name} {j}")
+        if hits is not None:
+            hits[j].append(node.outputs["Hit"])
         radiance = b.math("DIVIDE", node.outputs["Radiance"], float(term.pairs))
         light_weight = b.math("MULTIPLY", _power_weight(b, node.outputs["Light Density"],
                                                         term.density(node.outputs["Light"])), radiance)
@@ -211,6 +206,62 @@ def _light(term: _Term, k: int, obj, layout: str, data: dict):
                       b.vmath("SCALE", draw_xyz, scale=hit_weight))
         total = xyz if total is None else b.vmath("ADD", total, xyz)
     return total
+
+
+def _light(term: _Term, k: int, obj, layout: str, data: dict):
+    """XYZ of light ``k``: its centre (layout POINT), or multiple importance sampling of its shape."""
+    b = term.b
+    group, inputs = light_samples.light_group(obj.data), light_samples.shape_inputs(obj, data)
+    if layout == "POINT":
+        centre = (0.5, 0.5, 0.0) if obj.data.type == "AREA" else (0.0, 0.0, 0.0)
+        node = _light_group(term, group, inputs, centre, (0.0, 0.0, 0.0), f"Light {k} Sample")
+        return b.vmath("SCALE", term.lookup(node.outputs["Light"]), scale=node.outputs["Irradiance"])
+    return _shape_integral(term, group, inputs, float(k), f"Light {k} Sample", term.hits)
+
+
+#: Light Info's Position and a light's driven location closer than this (m) are the same light.
+SAME_POSITION = 1.0e-4
+
+
+def _matched(b: nodes.Builder, matches: list, values: list):
+    """Σ_k match_k · value_k: the value of the light that matched (floats, or vector sockets)."""
+    total = None
+    for match, value in zip(matches, values, strict=True):
+        vector = isinstance(value, bpy.types.NodeSocket) and value.type == "VECTOR"
+        part = b.vmath("SCALE", value, scale=match) if vector else b.math("MULTIPLY", value, match)
+        total = part if total is None else (b.vmath("ADD", total, part) if vector else b.math("ADD", total, part))
+    return total
+
+
+def _loop_shapes(term: _Term, shaped: list):
+    """For the light loop: ``shape(position)`` → (XYZ, is shaped), the integral over the shape
+    (:func:`_shape_integral`) of the loop's light where it is one of ``shaped`` [(light object,
+    driven data)], recognised by its position (Light Info's), else (0, 0).
+
+    The loop knows a light's centre but not its shape, so the shape inputs of the light that sits
+    there are picked from the node path's driven data, one chain per kind of light group. The
+    power is the light's before its specular factor: EEVEE scales the loop's Glossy Light by it.
+    """
+    def shape(position):
+        b = term.b
+        kinds: dict[str, list] = {}
+        for obj, data in shaped:
+            kinds.setdefault(light_samples.light_group(obj.data).name, []).append((obj, data))
+        xyz, found = None, 0.0
+        for index, name in enumerate(sorted(kinds)):
+            members = kinds[name]
+            matches = [b.math("LESS_THAN", b.vmath("DISTANCE", position, data["location"]), SAME_POSITION)
+                       for _, data in members]
+            inputs = [light_samples.shape_inputs(obj, dict(data, power=data["emitted"])) for obj, data in members]
+            chosen = [(key, _matched(b, matches, [entry[i][1] for entry in inputs]))
+                      for i, (key, _) in enumerate(inputs[0])]
+            group = light_samples.light_group(members[0][0].data)
+            part = _shape_integral(term, group, chosen, 50.0 + index, f"Light Loop {name}")
+            xyz = part if xyz is None else b.vmath("ADD", xyz, part)
+            found = b.math("ADD", found, _matched(b, matches, [1.0] * len(matches)))
+        return xyz, b.math("MINIMUM", found, 1.0)
+
+    return shape if shaped else None
 
 
 def _world(term: _Term, image, to_rgb):
@@ -280,12 +331,14 @@ def _gate(b: nodes.Builder, shader):
     return b.node("ShaderNodeMixShader", [(0, light_path.outputs["Is Diffuse Ray"]), (1, shader)]).outputs[0]
 
 
-def _eevee_shader(term: _Term, luminance, weight, world_mapped):
-    """The ``EEVEE Shader`` output's closure: the light loop's term (:mod:`.light_loop`) + the
+def _eevee_shader(term: _Term, luminance, weight, world_mapped, shaped: list):
+    """The ``EEVEE Shader`` output's closure: the light loop's term (:mod:`.light_loop`), lights of
+    visible size (``shaped``: [(light object, driven data)]) integrated over their shape, + the
     world's term of the node path (``world_mapped``, None without a world)."""
     b = term.b
     frame = (term.t, term.bt, term.n, term.position, term.view, term.f0)
-    shader = light_loop.shader(b, frame, term.tables, xyz_group(), gamut_group(), luminance, weight)
+    shader = light_loop.shader(b, frame, term.tables, xyz_group(), gamut_group(), luminance, weight,
+                               _loop_shapes(term, shaped))
     if world_mapped is not None:
         world = b.node("ShaderNodeEmission", [(0, world_mapped), (1, 1.0)]).outputs[0]
         shader = b.node("ShaderNodeAddShader", [(0, shader), (1, world)]).outputs[0]
@@ -320,12 +373,15 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     elif tables["images"]:
         to_rgb = xyz_group()
         term = _Term(b, gin, tables, mode, pairs)
+        shaped = []
         for k, (obj, layout) in enumerate(light_layouts):
             data = lights.light_nodes(b, k, obj)
             light_xyz = _light(term, k, obj, layout, data)
             terms.add(b.vmath("MULTIPLY", b.group(to_rgb, [(0, light_xyz)]).outputs[0], data["colour"]))
+            if layout == "SHAPE":
+                shaped.append((obj, data))
         world_mapped = terms.add(_world(term, world, to_rgb)) if world is not None else None
-        eevee = _eevee_shader(term, luminance, weight, world_mapped) if loop else None
+        eevee = _eevee_shader(term, luminance, weight, world_mapped, shaped) if loop else None
     shader, colour_total = terms.outputs()
     group.links.new(_gate(b, shader), gout.inputs["Shader"])
     group.links.new(colour_total, gout.inputs["Colour"])

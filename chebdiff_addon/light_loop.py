@@ -20,8 +20,9 @@ the light, so its cosine is 1 and what remains is the falloff or, for spheres an
 shape's integral (Power is Light Info's intensity / π). In Cycles' units: a sun's strength,
 P/(4π d²) for a point light, L_e·A·cos θl/d² for a small area light (:mod:`.light_samples`).
 The light's specular factor and glossy visibility reach the term through the Glossy Light
-input, which EEVEE scales by them. A light of visible size is seen in the one direction of its
-centre: its shape only scales E⊥ (README, "Known limits").
+input, which EEVEE scales by them. A light of visible size that the group knows is integrated
+over its shape instead (:func:`.diffraction_group._loop_shapes`); any other is seen in the one
+direction of its centre, where its shape only scales E⊥ (README, "Known limits").
 """
 from __future__ import annotations
 
@@ -54,12 +55,14 @@ def wanted(mode: str) -> bool:
     return mode == "MANUAL" and available()
 
 
-def shader(b: nodes.Builder, frame, tables: dict, to_rgb, gamut, luminance, weight):
+def shader(b: nodes.Builder, frame, tables: dict, to_rgb, gamut, luminance, weight, shape=None):
     """The Light Accumulation's shader: every light's RGB term (module docstring) as Glossy Light.
 
     ``frame``: (T, B, N, P, ωv local, F0) sockets of the group; ``tables`` as for
     :func:`.diffraction_group.build`; ``to_rgb``, ``gamut``: the XYZ → working-space and gamut
-    groups; ``luminance``: the working space's Y row; ``weight``: Strength × Mask.
+    groups; ``luminance``: the working space's Y row; ``weight``: Strength × Mask; ``shape``:
+    None, or ``shape(light position)`` → (XYZ, is shaped): a light of visible size integrated over
+    its shape, which then replaces the centre's term (its spot cone included).
     """
     t, bt, n, position, view, f0 = frame
     # The direction first (an evaluation whose Factor is unused skips EEVEE's shape integral), then
@@ -76,7 +79,11 @@ def shader(b: nodes.Builder, frame, tables: dict, to_rgb, gamut, luminance, weig
     xyz = b.group(lookup, [(0, b.local(direction, t, bt, n)), (1, view), (2, f0)]).outputs[0]
     irradiance = b.math("MULTIPLY", b.math("MULTIPLY", facing.outputs["Factor"], info.outputs["Power"]),
                         b.math("MULTIPLY", facing.outputs["Mask"], math.pi))
-    rgb = b.group(to_rgb, [(0, b.vmath("SCALE", xyz, scale=irradiance))]).outputs[0]
+    xyz = b.vmath("SCALE", xyz, scale=irradiance)
+    if shape is not None:
+        shaped_xyz, is_shaped = shape(info.outputs["Position"])
+        xyz = b.vmath("MULTIPLY_ADD", xyz, b.math("SUBTRACT", 1.0, is_shaped), shaped_xyz)
+    rgb = b.group(to_rgb, [(0, xyz)]).outputs[0]
     lit = b.vmath("MULTIPLY", b.vmath("MULTIPLY", rgb, info.outputs["Color"]), shadow.outputs["Color"])
     mapped = b.vmath("SCALE", b.group(gamut, [(0, lit), (1, luminance)]).outputs[0], scale=weight)
     accumulation = b.node("ShaderNodeLightAccumulation", [("Glossy Light", mapped)], name="Light Loop")

@@ -133,6 +133,7 @@ def light_nodes(b: nodes.Builder, k: int, obj) -> dict:
 
     Keys: ``location``, ``rotation`` (XYZ Euler), ``scale``, ``colour`` (RGB: colour ×
     temperature colour), ``power`` (energy × 2^exposure × specular factor × visibility),
+    ``emitted`` (the same without the specular factor),
     and per type ``radius``, ``spot_size``, ``spot_blend``, ``size``, ``size_y``,
     ``angle``, ``normalize``.
     """
@@ -160,7 +161,8 @@ def light_nodes(b: nodes.Builder, k: int, obj) -> dict:
     hidden = _driven_value(b, f"{prefix} Hidden", obj, "hide_render", "OBJECT", float(obj.hide_render))
     glossy = _driven_value(b, f"{prefix} Glossy", obj, "visible_glossy", "OBJECT", float(obj.visible_glossy))
     visible = b.math("MULTIPLY", b.math("SUBTRACT", 1.0, hidden), glossy)
-    out["power"] = b.math("MULTIPLY", b.math("MULTIPLY", power, specular), visible)
+    out["emitted"] = b.math("MULTIPLY", power, visible)
+    out["power"] = b.math("MULTIPLY", out["emitted"], specular)
     fields = {"SUN": ("angle",), "POINT": ("shadow_soft_size",), "SPOT": ("shadow_soft_size", "spot_size",
                                                                           "spot_blend"),
               "AREA": ("size", "size_y")}[light.type]

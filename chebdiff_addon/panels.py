@@ -92,7 +92,7 @@ def shadow_note(scene) -> str:
             return ""
         return "Not shadowed here: Cycles with OSL or EEVEE in Blender 5.3+ shadow it"
     if light_loop.available():
-        return "Shadowed by EEVEE; lights of visible size are seen at their centre"
+        return "Shadowed by EEVEE (its light loop, Blender 5.3+)"
     return "Not shadowed here: EEVEE shadows it from Blender 5.3, Cycles with OSL"
 
 

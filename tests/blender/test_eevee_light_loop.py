@@ -5,6 +5,8 @@ owned Material Output with target EEVEE (the group's ``EEVEE Shader``), against:
 
 - ``Tables.evaluate`` at the pixel centres' exact directions (the tolerance of the EEVEE
   render test), for one sun and for 16 point lights;
+- a 0.5 m area light against the integral of ``Tables.evaluate`` over its shape (quadrature),
+  in luminance as ``test_lighting`` compares sampled lights (256 render samples);
 - an occluder between the light and the plane: under it at most 5 % of the open value,
   outside its shadow 0.9–1.1 of it, for a sun (open value: the NumPy reference) and for a
   0.5 m area light (open value: the same render without the occluder).
@@ -22,6 +24,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_lighting import luminance_error  # noqa: E402
 from test_material_render import (  # noqa: E402
     L_USED,
     bake_tables,
@@ -41,6 +44,10 @@ pytestmark = pytest.mark.slow
 
 SIZE = 24
 OCCLUDER_HEIGHT = 0.6
+#: Render samples of the area light's renders (its shape is integrated by sampling).
+AREA_SAMPLES = 256
+AREA_FILTER_PX = 0.05
+SHADOW_SAMPLES = 16
 #: Pixels this far (m, on the plane) from the shadow's edge are left out of either side.
 EDGE_MARGIN = 0.15
 
@@ -203,10 +210,15 @@ def test_sun_matches_specification_and_is_shadowed(loop_scene, bpy_module, table
 
 
 def test_area_light_is_shadowed(loop_scene, bpy_module, tables, tmp_path):
-    """A 0.5 m square area light over the specular point: open render, then an occluder's shadow."""
+    """A 0.5 m square area light over the specular point: the open render against the integral over its
+    shape (and how far its centre's direction alone is from it), then an occluder's shadow."""
     bpy = bpy_module
     _, _, sun = eevee_scene(bpy, loop_scene, tables)
     bpy.data.objects.remove(sun)
+    bpy.context.scene.eevee.taa_render_samples = AREA_SAMPLES
+    # A small pixel filter: EEVEE then moves each sample within the pixel, which gives the white
+    # noise that jitters the light's samples a new value at every render sample.
+    bpy.context.scene.render.filter_size = AREA_FILTER_PX
     d = sun_direction()
     data = bpy.data.lights.new("Area", "AREA")
     data.size, data.energy = 0.5, 100.0
@@ -217,15 +229,19 @@ def test_area_light_is_shadowed(loop_scene, bpy_module, tables, tmp_path):
     bpy.context.view_layer.update()
     open_ = render_pixels(bpy, tmp_path / "open.exr")
     centre, shape = area_references(tables, area)
-    seen_at_centre, integrated = compare(open_, centre), compare(open_, shape)
-    print(f"eevee light loop, area light against its centre's direction: {seen_at_centre}")
-    print(f"eevee light loop, area light against the integral over its shape: {integrated}")
-    assert seen_at_centre["peak"] > 0.05 and seen_at_centre["ok"], seen_at_centre
-    peak = seen_at_centre["peak"]
+    hit = pixel_geometry(SIZE)[3]
+    error, ratio = luminance_error(open_, shape, hit)
+    centre_error, centre_ratio = luminance_error(centre, shape, hit)
+    print(f"eevee light loop, area light against the integral over its shape: p95 |ΔY| {error:.2%} of the "
+          f"99.5th percentile, total Y ratio {ratio:.4f} (its centre's direction alone: {centre_error:.2%}, "
+          f"{centre_ratio:.4f}; max |Δ| {compare(centre, shape)['max_abs_rel_to_peak']:.1%} of the peak)")
+    assert error <= 0.03 and abs(ratio - 1.0) <= 0.02
+    peak = float(luminance(shape).max())
     edge = 0.0
     # The occluder's edge on the line from the light's centre to the plane's edge x = edge.
     x_edge = edge + (area.location.x - edge) * OCCLUDER_HEIGHT / area.location.z
     occluder(bpy, x_edge)
+    bpy.context.scene.eevee.taa_render_samples = SHADOW_SAMPLES  # sums over many pixels: few samples do
     shadowed = render_pixels(bpy, tmp_path / "shadowed.exr")
     # The penumbra of a 0.5 m light 3 m away at 0.6 m: about 0.5 · 0.6 / 2.4 m on the plane.
     margin = EDGE_MARGIN + 0.5 * 0.5 * OCCLUDER_HEIGHT / (area.location.z - OCCLUDER_HEIGHT)
