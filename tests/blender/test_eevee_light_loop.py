@@ -6,7 +6,8 @@ owned Material Output with target EEVEE (the group's ``EEVEE Shader``), against:
 - ``Tables.evaluate`` at the pixel centres' exact directions (the tolerance of the EEVEE
   render test), for one sun and for 16 point lights;
 - a 0.5 m area light against the integral of ``Tables.evaluate`` over its shape (quadrature),
-  in luminance as ``test_lighting`` compares sampled lights (256 render samples);
+  in luminance as ``test_lighting`` compares sampled lights (256 render samples), and that
+  test's tilted area light, 5° sun and 25 cm sphere against its references;
 - an occluder between the light and the plane: under it at most 5 % of the open value,
   outside its shadow 0.9–1.1 of it, for a sun (open value: the NumPy reference) and for a
   0.5 m area light (open value: the same render without the occluder).
@@ -24,7 +25,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_lighting import luminance_error  # noqa: E402
+from test_lighting import SHAPED, add_light, geometry, luminance_error, shaped_reference  # noqa: E402
 from test_material_render import (  # noqa: E402
     L_USED,
     bake_tables,
@@ -274,3 +275,29 @@ def test_sixteen_point_lights(loop_scene, bpy_module, tables, tmp_path):
     result = compare(pixels, expected_pixels(tables, size=SIZE, lights=lights))
     print(f"eevee light loop, 16 point lights: {result}")
     assert result["peak"] > 0.05 and result["ok"], result
+
+
+@pytest.mark.parametrize("case", sorted(SHAPED))
+def test_lights_of_visible_size_converge_to_their_integral(case, loop_scene, bpy_module, tables, tmp_path):
+    """``test_lighting``'s tilted area light, 5° sun and 25 cm sphere in EEVEE's loop: p95 of |ΔY| ≤ 3 %
+    of p99.5 after 256 render samples, total within 2 %."""
+    bpy = bpy_module
+    size = 16
+    material, _, sun = build_scene(bpy, loop_scene, tables, eevee_engine(bpy), size=size)
+    bpy.data.objects.remove(sun)
+    scene = bpy.context.scene
+    scene.eevee.light_threshold = 1e-6  # EEVEE's influence radius past the plane's far pixels
+    scene.eevee.taa_render_samples = AREA_SAMPLES
+    scene.render.filter_size = AREA_FILTER_PX
+    kind, location, rotation, settings = SHAPED[case]
+    light = add_light(bpy, kind, location, rotation, **settings)
+    material.chebdiff.soft_samples = 2
+    assert any(n.name.startswith("Light Loop chebdiff") for n in diffraction_tree(material).nodes)
+    pixels = render_pixels(bpy, tmp_path / f"{case}.exr")
+    points, frame, view, hit = geometry(size)
+    expected = to_pixels([(shaped_reference(tables, light, points, frame, view).reshape(hit.shape + (3,)),
+                           (1.0, 1.0, 1.0))], hit)
+    error, ratio = luminance_error(pixels, expected, hit)
+    print(f"eevee light loop, {case}: p95 |ΔY| {error:.2%} of p99.5 after {AREA_SAMPLES} samples, "
+          f"total Y ratio {ratio:.4f}")
+    assert error <= 0.03 and abs(ratio - 1) <= 0.02
