@@ -48,6 +48,8 @@ OCCLUDER_HEIGHT = 0.6
 #: Render samples of the area light's renders (its shape is integrated by sampling).
 AREA_SAMPLES = 256
 AREA_FILTER_PX = 0.05
+#: Render samples of ``test_lighting``'s lights of visible size (its Cycles renders take as many).
+SHAPE_SAMPLES = 1024
 SHADOW_SAMPLES = 16
 #: Pixels this far (m, on the plane) from the shadow's edge are left out of either side.
 EDGE_MARGIN = 0.15
@@ -280,14 +282,14 @@ def test_sixteen_point_lights(loop_scene, bpy_module, tables, tmp_path):
 @pytest.mark.parametrize("case", sorted(SHAPED))
 def test_lights_of_visible_size_converge_to_their_integral(case, loop_scene, bpy_module, tables, tmp_path):
     """``test_lighting``'s tilted area light, 5° sun and 25 cm sphere in EEVEE's loop: p95 of |ΔY| ≤ 3 %
-    of p99.5 after 256 render samples, total within 2 %."""
+    of p99.5 after 1024 render samples (as in Cycles), total within 2 %."""
     bpy = bpy_module
     size = 16
     material, _, sun = build_scene(bpy, loop_scene, tables, eevee_engine(bpy), size=size)
     bpy.data.objects.remove(sun)
     scene = bpy.context.scene
-    scene.eevee.light_threshold = 1e-6  # EEVEE's influence radius past the plane's far pixels
-    scene.eevee.taa_render_samples = AREA_SAMPLES
+    scene.eevee.light_threshold = 1e-4
+    scene.eevee.taa_render_samples = SHAPE_SAMPLES
     scene.render.filter_size = AREA_FILTER_PX
     kind, location, rotation, settings = SHAPED[case]
     light = add_light(bpy, kind, location, rotation, **settings)
@@ -298,6 +300,6 @@ def test_lights_of_visible_size_converge_to_their_integral(case, loop_scene, bpy
     expected = to_pixels([(shaped_reference(tables, light, points, frame, view).reshape(hit.shape + (3,)),
                            (1.0, 1.0, 1.0))], hit)
     error, ratio = luminance_error(pixels, expected, hit)
-    print(f"eevee light loop, {case}: p95 |ΔY| {error:.2%} of p99.5 after {AREA_SAMPLES} samples, "
+    print(f"eevee light loop, {case}: p95 |ΔY| {error:.2%} of p99.5 after {SHAPE_SAMPLES} samples, "
           f"total Y ratio {ratio:.4f}")
     assert error <= 0.03 and abs(ratio - 1) <= 0.02
