@@ -11,7 +11,10 @@ Interface (what artists connect; documented in the README):
   glossy rays, not by diffuse rays, never sampled as a light) and ``Colour`` (the same
   radiance as a colour). For compositing, the term is the render's Emission pass; the
   Colour output into an AOV Output also works, but in Cycles without OSL an AOV is compiled
-  in one piece, which more than a few lights of visible size overflow (see :class:`_Terms`).
+  in one piece, which more than a few lights of visible size overflow (see :class:`_Terms`);
+  built for EEVEE on Blender 5.3+ also ``EEVEE Shader`` (the term per light in EEVEE's light
+  loop, shadowed, + the world's term: :mod:`.light_loop`), which an owned Material Output with
+  target EEVEE renders.
 
 Inside, for each light the render uses (:func:`.lights.render_lights`, at most
 ``contract.MAX_LIGHTS``): the light's driven data, one light-sample group per sample
@@ -35,7 +38,7 @@ import math
 
 import bpy
 
-from . import colour, contract, light_samples, lights, nodes, osl_group, table_lookup, world_light
+from . import colour, contract, light_loop, light_samples, lights, nodes, osl_group, table_lookup, world_light
 
 INPUTS = [
     ("Normal", "NodeSocketVector", (0.0, 0.0, 0.0),
@@ -240,13 +243,10 @@ def capped_throughput(b: nodes.Builder, xyz, density):
     return b.vmath("SCALE", xyz, scale=scale)
 
 
-def _light_group(term: _Term, k: int, obj, data: dict, jitter, brdf, name: str):
-    """The light's group node (:mod:`.light_samples`) for one draw."""
-    b = term.b
+def _light_group(term: _Term, group, inputs: list, jitter, brdf, name: str):
+    """A light group node (:mod:`.light_samples`) with these shape inputs, for one draw."""
     common = [("Tangent", term.t), ("Bitangent", term.bt), ("Normal", term.n), ("Position", term.position)]
-    inputs = light_samples.shape_inputs(obj, data)
-    group = light_samples.light_group(obj.data)
-    return b.group(group, common + inputs + [("Jitter", jitter), ("BRDF Direction", brdf)], name=name)
+    return term.b.group(group, common + inputs + [("Jitter", jitter), ("BRDF Direction", brdf)], name=name)
 
 
 def _power_weight(b: nodes.Builder, density, other):
@@ -256,19 +256,16 @@ def _power_weight(b: nodes.Builder, density, other):
     return b.math("DIVIDE", density, denominator)
 
 
-def _light(term: _Term, k: int, obj, layout: str, data: dict):
-    """XYZ of light ``k``: its centre (layout POINT), or multiple importance sampling of its shape."""
+def _shape_integral(term: _Term, group, inputs: list, seed: float, name: str, hits=None):
+    """XYZ of a light of visible size by multiple importance sampling: per BRDF draw, one point drawn
+    on the light and the draw itself, power heuristic. ``hits``: per draw, where the draw's Hit goes."""
     b = term.b
-    if layout == "POINT":
-        centre = (0.5, 0.5, 0.0) if obj.data.type == "AREA" else (0.0, 0.0, 0.0)
-        node = _light_group(term, k, obj, data, centre, (0.0, 0.0, 0.0), f"Light {k} Sample")
-        irradiance = b.math("MULTIPLY", node.outputs["Irradiance"], term.visible(node.outputs["Shadow Ray"]))
-        return b.vmath("SCALE", term.lookup(node.outputs["Light"]), scale=irradiance)
     total = None
     for j, (_, draw_world, draw_density, draw_xyz) in enumerate(term.draws()):
-        node = _light_group(term, k, obj, data, _jitter(b, term.position, k + 0.01 * (j + 1)), draw_world,
-                            f"Light {k} Sample {j}")
-        term.hits[j].append(node.outputs["Hit"])
+        node = _light_group(term, group, inputs, _jitter(b, term.position, seed + 0.01 * (j + 1)), draw_world,
+                            f"{name} {j}")
+        if hits is not None:
+            hits[j].append(node.outputs["Hit"])
         radiance = b.math("DIVIDE", node.outputs["Radiance"], float(term.pairs))
         light_weight = b.math("MULTIPLY", _power_weight(b, node.outputs["Light Density"],
                                                         term.density(node.outputs["Light"])),
@@ -280,6 +277,63 @@ def _light(term: _Term, k: int, obj, layout: str, data: dict):
                       b.vmath("SCALE", draw_xyz, scale=hit_weight))
         total = xyz if total is None else b.vmath("ADD", total, xyz)
     return total
+
+
+def _light(term: _Term, k: int, obj, layout: str, data: dict):
+    """XYZ of light ``k``: its centre (layout POINT), or multiple importance sampling of its shape."""
+    b = term.b
+    group, inputs = light_samples.light_group(obj.data), light_samples.shape_inputs(obj, data)
+    if layout == "POINT":
+        centre = (0.5, 0.5, 0.0) if obj.data.type == "AREA" else (0.0, 0.0, 0.0)
+        node = _light_group(term, group, inputs, centre, (0.0, 0.0, 0.0), f"Light {k} Sample")
+        irradiance = b.math("MULTIPLY", node.outputs["Irradiance"], term.visible(node.outputs["Shadow Ray"]))
+        return b.vmath("SCALE", term.lookup(node.outputs["Light"]), scale=irradiance)
+    return _shape_integral(term, group, inputs, float(k), f"Light {k} Sample", term.hits)
+
+
+#: Light Info's Position and a light's driven location closer than this (m) are the same light.
+SAME_POSITION = 1.0e-4
+
+
+def _matched(b: nodes.Builder, matches: list, values: list):
+    """Σ_k match_k · value_k: the value of the light that matched (floats, or vector sockets)."""
+    total = None
+    for match, value in zip(matches, values, strict=True):
+        vector = isinstance(value, bpy.types.NodeSocket) and value.type == "VECTOR"
+        part = b.vmath("SCALE", value, scale=match) if vector else b.math("MULTIPLY", value, match)
+        total = part if total is None else (b.vmath("ADD", total, part) if vector else b.math("ADD", total, part))
+    return total
+
+
+def _loop_shapes(term: _Term, shaped: list):
+    """For the light loop: ``shape(position)`` → (XYZ, is shaped), the integral over the shape
+    (:func:`_shape_integral`) of the loop's light where it is one of ``shaped`` [(light object,
+    driven data)], recognised by its position (Light Info's), else (0, 0).
+
+    The loop knows a light's centre but not its shape, so the shape inputs of the light that sits
+    there are picked from the node path's driven data, one chain per kind of light group. The
+    power is the light's before its specular factor: EEVEE scales the loop's Glossy Light by it.
+    """
+    def shape(position):
+        b = term.b
+        kinds: dict[str, list] = {}
+        for obj, data in shaped:
+            kinds.setdefault(light_samples.light_group(obj.data).name, []).append((obj, data))
+        xyz, found = None, 0.0
+        for index, name in enumerate(sorted(kinds)):
+            members = kinds[name]
+            matches = [b.math("LESS_THAN", b.vmath("DISTANCE", position, data["location"]), SAME_POSITION)
+                       for _, data in members]
+            inputs = [light_samples.shape_inputs(obj, dict(data, power=data["emitted"])) for obj, data in members]
+            chosen = [(key, _matched(b, matches, [entry[i][1] for entry in inputs]))
+                      for i, (key, _) in enumerate(inputs[0])]
+            group = light_samples.light_group(members[0][0].data)
+            part = _shape_integral(term, group, chosen, 50.0 + index, f"Light Loop {name}")
+            xyz = part if xyz is None else b.vmath("ADD", xyz, part)
+            found = b.math("ADD", found, _matched(b, matches, [1.0] * len(matches)))
+        return xyz, b.math("MINIMUM", found, 1.0)
+
+    return shape if shaped else None
 
 
 def _world(term: _Term, world: dict, to_rgb):
@@ -363,13 +417,16 @@ class _Terms:
         self.b, self.weight, self.luminance = b, weight, luminance
         self.shader = self.colour = None
 
-    def add(self, rgb, choice=None) -> None:
-        """Add a term: ``rgb`` into the gamut × Strength × Mask; ``choice`` (chosen, 1/probability) of
-        :func:`light_choice` makes it a branch Cycles' SVM skips unless it is chosen."""
+    def add(self, rgb, choice=None):
+        """Add a term in the working space; returns it into the gamut × Strength × Mask. ``choice``
+        (chosen, 1/probability) of :func:`light_choice` makes it a branch Cycles' SVM skips unless it
+        is chosen, weighted by 1/probability."""
         b = self.b
         weight = self.weight if choice is None else b.math("MULTIPLY", self.weight, choice[1])
-        self.add_mapped(b.vmath("SCALE", b.group(gamut_group(), [(0, rgb), (1, self.luminance)]).outputs[0],
-                                scale=weight), None if choice is None else choice[0])
+        mapped = b.vmath("SCALE", b.group(gamut_group(), [(0, rgb), (1, self.luminance)]).outputs[0],
+                         scale=weight)
+        self.add_mapped(mapped, None if choice is None else choice[0])
+        return mapped
 
     def add_mapped(self, mapped, chosen=None) -> None:
         """Add a term already in the gamut and × Strength × Mask (× ``chosen``, exactly 0 or 1)."""
@@ -389,6 +446,26 @@ class _Terms:
         return self.shader, self.colour
 
 
+def _gate(b: nodes.Builder, shader):
+    """``shader`` for every ray but diffuse ones (the term is a BRDF's glossy reflection)."""
+    light_path = b.node("ShaderNodeLightPath")
+    return b.node("ShaderNodeMixShader", [(0, light_path.outputs["Is Diffuse Ray"]), (1, shader)]).outputs[0]
+
+
+def _eevee_shader(term: _Term, luminance, weight, world_mapped, shaped: list):
+    """The ``EEVEE Shader`` output's closure: the light loop's term (:mod:`.light_loop`), lights of
+    visible size (``shaped``: [(light object, driven data)]) integrated over their shape, + the
+    world's term of the node path (``world_mapped``, None without a world)."""
+    b = term.b
+    frame = (term.t, term.bt, term.n, term.position, term.view, term.f0)
+    shader = light_loop.shader(b, frame, term.tables, xyz_group(), gamut_group(), luminance, weight,
+                               _loop_shapes(term, shaped))
+    if world_mapped is not None:
+        world = b.node("ShaderNodeEmission", [(0, world_mapped), (1, 1.0)]).outputs[0]
+        shader = b.node("ShaderNodeAddShader", [(0, shader), (1, world)]).outputs[0]
+    return _gate(b, shader)
+
+
 def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_samples: int,
           one_light: bool = False) -> None:
     """(Re)build ``group``'s inside for ``tables`` and ``light_layouts``.
@@ -400,8 +477,11 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     node path's): 'LINEAR' or 'MANUAL' (:mod:`.table_lookup`);
     ``soft_samples``: the light and BRDF draws per render sample for lights of visible size;
     ``one_light``: the node path evaluates one light per render sample (:func:`light_choice`).
+    Built for EEVEE where it has the light loop (:func:`.light_loop.wanted`), the group also has
+    the ``EEVEE Shader`` output.
     """
-    nodes.rebuild_group(group, INPUTS, OUTPUTS)
+    loop = light_loop.wanted(mode)
+    nodes.rebuild_group(group, INPUTS, OUTPUTS + ([(light_loop.OUTPUT, "NodeSocketShader")] if loop else []))
     b = nodes.Builder(group)
     gin, gout = nodes.group_io(group, b)
     weight = b.math("MULTIPLY", gin.outputs["Strength"], gin.outputs["Mask"])
@@ -409,6 +489,7 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     terms = _Terms(b, weight, luminance)
     world = tables.get("world")
     pairs = pairs_needed(light_layouts, soft_samples, world is not None)
+    eevee = None
     if tables["images"] and path == "OSL":
         for mapped in osl_group.terms(b, gin, tables, light_layouts, pairs):
             terms.add_mapped(mapped)
@@ -417,17 +498,20 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
         term = _Term(b, gin, tables, mode, pairs, traces_shadows(path, mode))
         lights_data = [(obj, lights.light_nodes(b, k, obj)) for k, (obj, _) in enumerate(light_layouts)]
         choice = light_choice(term, lights_data, luminance) if one_light and len(lights_data) > 1 else None
+        shaped = []
         for k, ((obj, layout), (_, data)) in enumerate(zip(light_layouts, lights_data, strict=True)):
             light_xyz = _light(term, k, obj, layout, data)
             terms.add(b.vmath("MULTIPLY", b.group(to_rgb, [(0, light_xyz)]).outputs[0], data["colour"]),
                       choice[k] if choice is not None else None)
-        if world is not None:
-            terms.add(_world(term, world, to_rgb))
+            if layout == "SHAPE":
+                shaped.append((obj, data))
+        world_mapped = terms.add(_world(term, world, to_rgb)) if world is not None else None
+        eevee = _eevee_shader(term, luminance, weight, world_mapped, shaped) if loop else None
     shader, colour_total = terms.outputs()
-    light_path = b.node("ShaderNodeLightPath")
-    gate = b.node("ShaderNodeMixShader", [(0, light_path.outputs["Is Diffuse Ray"]), (1, shader)])
-    group.links.new(gate.outputs[0], gout.inputs["Shader"])
+    group.links.new(_gate(b, shader), gout.inputs["Shader"])
     group.links.new(colour_total, gout.inputs["Colour"])
+    if eevee is not None:
+        group.links.new(eevee, gout.inputs[light_loop.OUTPUT])
     b.finish(gout)
     group[contract.GROUP_PROPERTY] = json.dumps(build_record(tables, light_layouts, path, mode, soft_samples,
                                                              one_light))
@@ -444,6 +528,7 @@ def build_record(tables: dict, light_layouts: list, path: str, mode: str, soft_s
         "meta": tables["meta"], "L": tables["L"], "path": path, "mode": mode, "soft_samples": soft_samples,
         "format": FORMAT_VERSION, "osl": osl_group.digest() if path == "OSL" else None,
         "shadows": traces_shadows(path, mode), "one_light": bool(one_light and path == "NODES"),
+        "light_loop": light_loop.wanted(mode),
         "space": colour.scene_working_space(),
         "lights": [lights.signature(obj, layout) for obj, layout in light_layouts],
     }

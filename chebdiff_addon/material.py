@@ -26,7 +26,7 @@ import math
 
 import bpy
 
-from . import colour, contract, diffraction_group, lights, nodes, table_images, table_lookup, world_light
+from . import colour, contract, diffraction_group, light_loop, lights, nodes, table_images, table_lookup, world_light
 
 #: Owned node names (contract.OWNED_NODES).
 GROUP_NODE = contract.OWNED_NODES["group"]
@@ -154,6 +154,7 @@ def refresh(material, scene=None, force: bool = False, capture_world: bool = Fal
     follow_base_normal(material)
     current = node.node_tree
     if not force and current is not None and diffraction_group.built_record(current) == record:
+        light_loop.link_material(material)
         return False
     typed = _input_values(node)
     shared = None if force else _group_with(record)
@@ -169,6 +170,7 @@ def refresh(material, scene=None, force: bool = False, capture_world: bool = Fal
         _point_at(node, group)
         built = True
     _restore_input_values(node, typed)
+    light_loop.link_material(material)
     update_values(material)
     remove_unused_groups()
     return built
@@ -431,8 +433,8 @@ def is_untouched_skin(material) -> bool:
 
 def remove_from_tree(material) -> None:
     """Take out what :func:`insert_into_tree` or :func:`new_skin_tree` added, and nothing else: the
-    group node and its links; the Add Shader, its first input linked again to where it fed; the
-    tangent (unless the artist uses it elsewhere); an output made for a material that had none,
+    group node and its links; the Add Shader, its first input linked again to where it fed; EEVEE's
+    output nodes; the tangent (unless the artist uses it elsewhere); an output made for a material that had none,
     when nothing reaches it. A base whose specular level is still 0 gets its former value back. The
     values typed on the group node stay in the settings (a later Add uses them)."""
     tree = material.node_tree
@@ -449,6 +451,9 @@ def remove_from_tree(material) -> None:
         for socket in targets if previous is not None else ():
             tree.links.new(previous, socket)
     tree.nodes.remove(node)
+    for name in (contract.OWNED_NODES["eevee_add"], contract.OWNED_NODES["eevee_output"]):
+        if tree.nodes.get(name) is not None:  # EEVEE's output (5.3+): nothing of the artist's is in it
+            tree.nodes.remove(tree.nodes[name])
     tangent = tree.nodes.get(TANGENT_NODE)
     if tangent is not None and not any(link.to_node.name not in contract.OWNED_NODES.values()
                                        for link in tangent.outputs[0].links):
