@@ -609,6 +609,7 @@ def show_pass(bpy, name: str) -> None:
         tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
         output = tree.nodes.new("NodeGroupOutput")
         if "compositor_effects" in properties:  # 5.3: the node group is one of the scene's effects
+            scene.compositor_effects.clear()
             scene.compositor_effects.new("Passes").node_group = tree
         else:
             scene.compositing_node_group = tree
@@ -625,17 +626,28 @@ def show_pass(bpy, name: str) -> None:
 @pytest.mark.parametrize("engine", ["cycles", "eevee"])
 def test_the_emission_pass_is_the_term(engine, empty_scene, bpy_module, tables, tmp_path):
     """The render's Emission pass holds the diffraction term alone, for compositing: the whole
-    image with a black base, nothing of a lit grey base."""
+    image with a black base, nothing of a lit grey base. EEVEE's light loop (5.3+) accumulates the
+    lights' term as glossy light: there it is Glossy Direct × Glossy Color (the base has no specular)."""
     bpy = bpy_module
-    material, _, _ = build_scene(bpy, empty_scene, tables, eevee_engine(bpy) if engine == "eevee" else "CYCLES",
-                                 size=16)
+    pkg = empty_scene
+    material, _, _ = build_scene(bpy, pkg, tables, eevee_engine(bpy) if engine == "eevee" else "CYCLES", size=16)
     silence_base(material)
     term = render_pixels(bpy, tmp_path / "term.exr")
     material.node_tree.nodes["chebdiff Base"].inputs["Base Color"].default_value = (0.5, 0.5, 0.5, 1.0)
-    bpy.context.view_layer.use_pass_emit = True
-    show_pass(bpy, "Emission")
-    emission = render_pixels(bpy, tmp_path / "emission.exr")
-    print(f"emission pass ({engine}): max {emission.max():.3g}, term max {term.max():.3g}, "
+    if engine == "eevee" and pkg.chebdiff_addon.light_loop.available():
+        bpy.context.view_layer.use_pass_glossy_direct = True
+        bpy.context.view_layer.use_pass_glossy_color = True
+        show_pass(bpy, "Glossy Direct")
+        direct = render_pixels(bpy, tmp_path / "direct.exr")
+        show_pass(bpy, "Glossy Color")
+        emission = direct * render_pixels(bpy, tmp_path / "colour.exr")  # EEVEE: light = direct × colour
+        name = "Glossy Direct × Glossy Color"
+    else:
+        bpy.context.view_layer.use_pass_emit = True
+        name = "Emission"
+        show_pass(bpy, name)
+        emission = render_pixels(bpy, tmp_path / "emission.exr")
+    print(f"{name} pass ({engine}): max {emission.max():.3g}, term max {term.max():.3g}, "
           f"max |difference| {np.abs(emission - term).max():.2g}")
     assert term.max() > 0.05
     np.testing.assert_allclose(emission, term, rtol=1e-4, atol=1e-5)
