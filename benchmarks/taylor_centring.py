@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/taylor_centring.py [--resolution 201]
 
-MODEL.md §5 has Method B expand p = exp(i k w h) around the *mean* height. An 8-bit
+docs/MODEL.md §5 has Method B expand p = exp(i k w h) around the *mean* height. An 8-bit
 height image stores heights from zero, and expanding around 0 makes the Taylor
 argument k|w|·max|h| about 2.4× larger on this sample. This bakes Method B both ways
 (same grid, same spectrum) and prints the w-only slice error (p95 of |ΔXYZ| relative to

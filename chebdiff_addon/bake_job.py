@@ -35,7 +35,7 @@ from . import field_notes, material as skin, nodes, scene_analysis, table_images
 MAX_CHEBYSHEV_L = validation.MAX_TABLES["chebyshev"]
 CONVERGENCE_TOL = 1e-6  # precompute.chebyshev.DEFAULT_TOL
 DEFAULT_MATERIAL_NAME = "Diffraction Skin"
-#: The material's tables hold the physical BRDF (MODEL.md §7); RU tables are for the paper's comparisons.
+#: The material's tables hold the physical BRDF (docs/MODEL.md §7); RU tables are for the paper's comparisons.
 UNITS = "physical"
 
 #: Running jobs by material name (main thread only), for the panels and the cancel button.

@@ -3,7 +3,7 @@
 The two measured snake skins of Dhillon et al. 2014 (Sunbeam, *Xenopeltis unicolor*, and Corn
 snake, *Elaphe guttata*) come as 8-bit images with no scale: :func:`skin_preset` recognises them
 by name, and the panel offers their measured scales. Their 0.1 µm pixels resolve every angle
-only from 400 nm up, which the bake's plausibility check warns about (MODEL.md §1: frequencies
+only from 400 nm up, which the bake's plausibility check warns about (docs/MODEL.md §1: frequencies
 past Nyquist go dark); losing only the deepest violet at the widest angles is no fault of the
 scan, so it becomes one informational line (:func:`violet_note`).
 """

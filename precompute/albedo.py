@@ -1,4 +1,4 @@
-"""Directional albedo of a height field in physical units (MODEL.md §7), from Method BR.
+"""Directional albedo of a height field in physical units (docs/MODEL.md §7), from Method BR.
 
 ρ(θi) = ∫ f_phys(ωi, ωv) cos θv dωv over the visible hemisphere is the fraction of the incident
 light (luminance Y, or one wavelength for a laser line) that the surface reflects. A flat field
@@ -7,7 +7,7 @@ diffraction lobes. :func:`directional_albedo` also splits ρ into the specular c
 lobe's width around the mirror direction) and the diffraction lobes outside it, and ρ/R(θi) into
 the energy the lobes keep above the horizon and the formula's own departure (:class:`Albedo`).
 
-Quadrature. MODEL.md's identity du dv = cos θv dωv makes ρ = ∫ f du dv, but on the (u, v) disc the
+Quadrature. docs/MODEL.md's identity du dv = cos θv dωv makes ρ = ∫ f du dv, but on the (u, v) disc the
 integrand carries G ∝ 1/cos θv, an integrable singularity at the horizon where a wide lobe at
 oblique incidence (σs = 1 µm, θi = 60°) keeps a large part of its energy: a (u, v) grid is still
 1 % off there at a step of a quarter of the lobe's width. The nodes here sit on a uniform grid in the
@@ -74,7 +74,7 @@ class Albedo:
         """(ρ − R(θi)·energy) / R(θi): the formula's own excess over a mirror's reflectance of the energy kept.
 
         It is 0 where the lobes are narrow; where they are wide or reach far from the mirror direction,
-        R(θd)·G/w² differs from R(θi) across them (MODEL.md §7): above it toward the normal at oblique
+        R(θd)·G/w² differs from R(θi) across them (docs/MODEL.md §7): above it toward the normal at oblique
         incidence, below it toward the horizon.
         """
         return (self.albedo - self.fresnel * self.energy) / self.fresnel
@@ -141,7 +141,7 @@ def quadrature_step(weights: SpectralWeights, sigma_s_um: float, tol: float = QU
 
 def spectrum_support_bins(heights_um: np.ndarray, kappa_max_um: float,
                           tol: float = SUPPORT_TOL) -> tuple[int, int, int, int]:
-    """(s_lo, s_hi, t_lo, t_hi): the centred DFT bins (MODEL.md §3) where |F(ξs, ξt)| can exceed ``tol``
+    """(s_lo, s_hi, t_lo, t_hi): the centred DFT bins (docs/MODEL.md §3) where |F(ξs, ξt)| can exceed ``tol``
     for some |κ| ≤ ``kappa_max_um`` (µm⁻¹), as a bounding box.
 
     From the Taylor series of exp(2πiκh) term by term, |F_st(κ)| ≤ Σ_n x^n/n! · |DFT{(h/max|h|)^n}_st|

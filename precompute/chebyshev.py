@@ -1,4 +1,4 @@
-"""Method M, the seed paper's method: Chebyshev coefficients in w per texel (MODEL.md §4).
+"""Method M, the seed paper's method: Chebyshev coefficients in w per texel (docs/MODEL.md §4).
 
 For every texel (u, v) the spectrally integrated XYZ(w) is sampled at first-kind
 Chebyshev nodes of the sampling interval [−2, 0] and turned into coefficients by a
@@ -96,7 +96,7 @@ def phase_bandwidth(height_range_um: float, wavelength_min_um: float, w_range=SA
 def coefficient_decay(centred_heights_um: np.ndarray, weights: SpectralWeights, w_range=SAMPLE_W_RANGE) -> np.ndarray:
     """Estimated |c_n| / peak of the spectrally integrated XYZ(w) for n = 0, 1, …: the worst of X, Y, Z.
 
-    A pair of samples (p, q) adds exp(2πi (w/λ)(h_p − h_q)) to |S|² (MODEL.md §3); on the
+    A pair of samples (p, q) adds exp(2πi (w/λ)(h_p − h_q)) to |S|² (docs/MODEL.md §3); on the
     Chebyshev variable that is e^{i a x} times a phase, a = 2π |h_p − h_q| (Δw/2)/λ, whose
     coefficients are 2 i^n J_n(a). This sums 2 |J_n(a)| over the distribution of height
     differences (the autocorrelation of a height histogram, each pair of bins at its largest
@@ -154,7 +154,7 @@ def bake_chebyshev(
 ) -> Tables:
     """Bake Method M tables (``max_L`` of them) for a :class:`HeightField`.
 
-    ``units``: "relative" (the paper's, MODEL.md §3) or "physical" (§7).
+    ``units``: "relative" (the paper's, docs/MODEL.md §3) or "physical" (§7).
 
     ``w_range`` (G, G, 2) gives each texel's [w_lo, w_hi] for ``domain="scene"``.
     ``tiles``: ``"auto"``, 1 or N, see :func:`coherence.coherence_model`; ``threads``

@@ -1,4 +1,4 @@
-"""The coherence window of MODEL.md §3 as sparse, separable weights on DFT bins, and its tiles.
+"""The coherence window of docs/MODEL.md §3 as sparse, separable weights on DFT bins, and its tiles.
 
 S(u, v, w, λ) = Σ_st F(ξs, ξt) g(u/λ − ξs) g(v/λ − ξt), g(d) = exp(−d²/(2 ξf²)),
 ξf = 1/(2π σs). With the default σs = min(Lx, Ly)/4 the Gaussian is 0.64 bins wide,

@@ -3,7 +3,7 @@
 Both read only a table set (its metadata, or its stored coefficients), so the add-on
 re-picks L after every bake and whenever the tolerance changes without touching the
 height field. Errors are relative to the peak sample of Y (the specular peak of a
-flat mirror is Y = 1, MODEL.md §3); they cover the w-approximation at texel centres,
+flat mirror is Y = 1, docs/MODEL.md §3); they cover the w-approximation at texel centres,
 not the (u, v) interpolation, which depends on the texel grid (``precompute.report``
 measures both against Method BR).
 """

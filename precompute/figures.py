@@ -125,7 +125,7 @@ def patch_factor(patch_um: float, paper_patch_um: float = PAPER_PATCH_UM) -> flo
     """How much brighter this project's relative units are than the paper's for the same surface.
 
     In relative units a mirror's peak is 1 whatever the patch, and the mirror lobe covers
-    ∫ du dv = λ²/(4π σs²) (MODEL.md §7). By Parseval every field's windowed |S|² holds that
+    ∫ du dv = λ²/(4π σs²) (docs/MODEL.md §7). By Parseval every field's windowed |S|² holds that
     same integral; a diffraction pattern spreads it over an extent set by the structure,
     not by σs, so its level in relative units scales as 1/σs². With σs = patch/4 on both
     sides the factor is (paper patch / patch)².

@@ -298,7 +298,7 @@ def _units_lines(result: dict) -> list[str]:
     return ["## Exposure: the paper's relative units and this project's", "",
             f"The paper's patches are {PAPER_PATCH_UM:g} µm (4σs = {PAPER_PATCH_UM:g} µm, σs = "
             f"{PAPER_PATCH_UM / 4:g} µm); these are {patch:g} µm (σs = {patch / 4:g} µm). In relative units a mirror's "
-            "peak is 1 for any patch, and its lobe covers ∫ du dv = λ²/(4πσs²) (MODEL.md §7). By Parseval every "
+            "peak is 1 for any patch, and its lobe covers ∫ du dv = λ²/(4πσs²) (docs/MODEL.md §7). By Parseval every "
             "field's windowed |S|² has that same integral (Σ|F|² = mean |p|² = 1), and a diffraction pattern spreads "
             "it over an angular extent set by the structure, not by σs. So the diffraction colours' level in "
             f"relative units scales as 1/σs²: here they are (σs,paper/σs)² = ({PAPER_PATCH_UM:g}/{patch:g})² = "

@@ -1,4 +1,4 @@
-"""Direction geometry of MODEL.md §2: lookup coordinates (u, v, w) and the factor C·(n·ωi).
+"""Direction geometry of docs/MODEL.md §2: lookup coordinates (u, v, w) and the factor C·(n·ωi).
 
 All functions take unit vectors in the local frame (+z the normal) as arrays of
 shape (..., 3) and are safe for every input: below the horizon the factor is 0,
@@ -28,7 +28,7 @@ def shading_factor(wi: np.ndarray, wv: np.ndarray, f0: float = DEFAULT_F0, units
     """C(ωi, ωv) · (n·ωi), the factor in front of every BRDF evaluation.
 
     C = ratio · (1 + ωi·ωv)² / ((n·ωi)(n·ωv) w²) with Schlick's F at cos θd = ωi·ĥ =
-    |ωi + ωv|/2; ratio = (F/F0)² in relative units (MODEL.md §2), F itself for physical
+    |ωi + ωv|/2; ratio = (F/F0)² in relative units (docs/MODEL.md §2), F itself for physical
     tables (§7, the intensity reflectance applied once); 0 where n·ωi ≤ 0 or n·ωv ≤ 0.
     """
     wi = np.asarray(wi, dtype=np.float64)

@@ -1,4 +1,4 @@
-"""The height-field type of MODEL.md §1: heights in µm on a square-pixel grid, with its checks.
+"""The height-field type of docs/MODEL.md §1: heights in µm on a square-pixel grid, with its checks.
 
 A :class:`HeightField` holds heights ``h[j, i]`` in µm on a square-pixel grid:
 ``Ny × Nx`` samples, pixel size ``dx`` µm, row ``j`` grows along +y, column ``i``
@@ -91,7 +91,7 @@ class HeightField:
     """Heights ``h[j, i]`` in µm on a square grid of pixel size ``pixel_size_um``.
 
     ``heights_um`` is stored as a read-only C-contiguous float64 copy of shape
-    ``(Ny, Nx)``; row j grows along +y, column i along +x (MODEL.md §1).
+    ``(Ny, Nx)``; row j grows along +y, column i along +x (docs/MODEL.md §1).
     ``source`` is the file path or a description of the generator call.
     Instances compare by identity; compare :meth:`sha256` digests for content.
     """

@@ -1,7 +1,7 @@
 """Importance sampling of the tables: directions drawn where the BRDF can be large.
 
 Lights of finite size and the world are integrated in the shaders by multiple importance
-sampling (MODEL.md §6; Veach 1997, the power heuristic): one direction is drawn from the
+sampling (docs/MODEL.md §6; Veach 1997, the power heuristic): one direction is drawn from the
 light, one from the BRDF. This module is the BRDF half: a mixture of a piecewise-constant
 density over the cells of the texel grid, drawn with table lookups and no search, and a
 cosine-weighted hemisphere (so that every direction can be drawn):

@@ -1,6 +1,6 @@
-"""Procedural height fields (MODEL.md §1 conventions) and the catalogue of built-in fields.
+"""Procedural height fields (docs/MODEL.md §1 conventions) and the catalogue of built-in fields.
 
-Generators: :func:`sinusoidal_grating` (MODEL.md oracle 1, Jacobi–Anger),
+Generators: :func:`sinusoidal_grating` (docs/MODEL.md oracle 1, Jacobi–Anger),
 :func:`blazed_grating` (oracle 2, a tilted mirror per facet), :func:`random_field`
 (Gaussian autocorrelation), :func:`quasirandom_field` (bumps on a hexagonal lattice whose
 order is lost beyond a correlation length) and :func:`finger_nanostructure` (snake-skin-like
@@ -71,7 +71,7 @@ def sinusoidal_grating(size_px: SizePx, pixel_size_um: float,
     Give either ``period_um`` (d) or ``periods``: the number of whole periods
     across the patch width ``Lx = Nx·dx`` (then ``d = Lx/periods``). With a
     whole number of periods along x (and ``angle_deg = 0``) the field is
-    periodic across the patch, the case of MODEL.md's Jacobi–Anger oracle; with
+    periodic across the patch, the case of docs/MODEL.md's Jacobi–Anger oracle; with
     ``period_um`` that holds when ``Nx·dx`` is a multiple of d.
     """
     nx, ny = _parse_size_px(size_px)
@@ -92,7 +92,7 @@ def blazed_grating(size_px: SizePx, pixel_size_um: float,
     """Sawtooth ``h = depth·frac(x'/d)``: facets rise along +x' then drop by ``depth``.
 
     ``x'`` as in :func:`sinusoidal_grating`; a facet starts (h = 0) at the
-    patch centre. Heights lie in ``[0, depth_um)``. By MODEL.md oracle 2 it
+    patch centre. Heights lie in ``[0, depth_um)``. By docs/MODEL.md oracle 2 it
     throws its light towards −x.
     """
     nx, ny = _parse_size_px(size_px)

@@ -8,7 +8,7 @@ Orientation of files
 --------------------
 Image-like files (``.png``, ``.tif``/``.tiff``, ``.exr``, ``.gwy``, ``.gsf``
 and the plain-text matrices ``.txt``/``.asc``/``.csv``/``.dat``) store the *top*
-row as displayed first. MODEL.md §1 puts ``j = 0`` at the *bottom* row as
+row as displayed first. docs/MODEL.md §1 puts ``j = 0`` at the *bottom* row as
 displayed (Blender's image convention), so their rows are flipped
 (``np.flipud``): the top displayed row becomes ``h[-1]``. ``.npy`` arrays are
 taken as ``h[j, i]`` directly, without a flip.

@@ -1,4 +1,4 @@
-"""Method BR, the reference: XYZ for arbitrary (ωi, ωv) pairs, in float64 (MODEL.md §3).
+"""Method BR, the reference: XYZ for arbitrary (ωi, ωv) pairs, in float64 (docs/MODEL.md §3).
 
 The phase function p = exp(2πi κ h) depends on the pair only through κ = w/λ.
 The κ axis is cut into short intervals; inside one, around its centre κ0,
@@ -139,7 +139,7 @@ def reference_xyz(
 ) -> np.ndarray:
     """Method BR: XYZ for direction pairs of shape (..., 3) → (..., 3).
 
-    ``units``: "relative" (MODEL.md §3) or "physical" (§7: the weights take 4πσs²/λ² and
+    ``units``: "relative" (docs/MODEL.md §3) or "physical" (§7: the weights take 4πσs²/λ² and
     the factor applies Schlick's reflectance once), as :meth:`Tables.evaluate`. ``tiles``: the
     coherence cells (:func:`coherence_model`); σs is then the tiles' own.
     """

@@ -199,8 +199,8 @@ def _slice_lines(result: dict, args) -> list[str]:
             "| " + " | ".join(f"![{t}](slice_{k}.png)" for k, t in panels) + " |",
             "| " + " | ".join(f"![{t}, exposed](slice_{k}_exposed.png)" for k, t in panels) + " |", "",
             f"Top row: gain {args.gain:g} RU. Bottom row: gain {exposure_gain(result['setup']):.3g} RU, which maps "
-            f"the reference's 99.5th-percentile Y to display white (in this project's units, MODEL.md §3, a gain of "
-            f"{args.gain:g} RU clips most of the slice to white).", ""]
+            f"the reference's 99.5th-percentile Y to display white (in this project's units, docs/MODEL.md §3, "
+            f"a gain of {args.gain:g} RU clips most of the slice to white).", ""]
 
 
 def _shader_cost_note(kind: str) -> str:
@@ -293,7 +293,7 @@ def albedo_lines(result: dict, args) -> list[str]:
     table = [[f"{a.incidence_deg:g}°", f"{a.albedo:.4f}", f"{a.fresnel:.4f}", f"{a.ratio:.3f}", f"{a.energy:.3f}",
               f"{a.departure:+.3f}", _pct(a.lobe_fraction)] for a in albedos]
     return (["## Physical brightness: directional albedo", "",
-             f"ρ(θi) = ∫ f cos θv dωv of the physical BRDF (MODEL.md §7: R(θd)·(4πσs²/λ²)·(G/w²)·|S|², Schlick R "
+             f"ρ(θi) = ∫ f cos θv dωv of the physical BRDF (docs/MODEL.md §7: R(θd)·(4πσs²/λ²)·(G/w²)·|S|², Schlick R "
              f"with F0 = {SKIN_F0:g}, σs = {sigma:g} µm), luminance Y of illuminant {args.illuminant}, by Method BR "
              "over the visible hemisphere (`precompute.albedo`, light at azimuth 90° as in the slices): the fraction "
              "of the incident light the patch reflects. R(θi) is a flat mirror's. *In the lobes*: the part of ρ "

@@ -2,7 +2,7 @@
 
 A scene's cameras and lights reach only part of the lookup space: |u|, |v| up to
 some E < 2 and, at each (u, v), a w interval much shorter than [−2, 0]. Two savings
-follow (both allowed by MODEL.md §4 as named options):
+follow (both allowed by docs/MODEL.md §4 as named options):
 
 - a cropped texel grid of extent E (``TexelGrid(extent=E)``): the same number of
   texels covers less of (u, v), so the texels are finer and the same error needs

@@ -16,7 +16,7 @@ from .geometry import DEFAULT_F0, slice_view_grid
 from .reference import reference_xyz
 from .spectra import spectral_weights
 
-#: The gain (RU) the paper shows its BRDF slices at (Figures 3–4; MODEL.md §3).
+#: The gain (RU) the paper shows its BRDF slices at (Figures 3–4; docs/MODEL.md §3).
 PAPER_SLICE_GAIN_RU = 4000.0
 
 

@@ -1,6 +1,6 @@
 """Spectral sampling: wavelengths, CIE 1931 2° colour matching functions, illuminants.
 
-MODEL.md §1: 380…780 nm in 5 nm steps (81 samples), trapezoid rule, XYZ normalised
+docs/MODEL.md §1: 380…780 nm in 5 nm steps (81 samples), trapezoid rule, XYZ normalised
 by ∫ I ȳ dλ so that a white mirror at normal incidence has Y = 1 (relative units, §3).
 Physical tables (§7) fold the factor 4πσs²/λ² of the energy-conserving BRDF into the
 same weights (:func:`physical_weights`): it belongs inside the spectral integral.
@@ -118,7 +118,7 @@ class SpectralWeights:
 
 
 def physical_weights(weights: SpectralWeights, sigma_s_um: float) -> SpectralWeights:
-    """``weights`` × 4πσs²/λ² per wavelength: the physical BRDF's spectral factor (MODEL.md §7).
+    """``weights`` × 4πσs²/λ² per wavelength: the physical BRDF's spectral factor (docs/MODEL.md §7).
 
     With it a flat field reflects exactly R(θi) of the incident light at every wavelength
     and coherence length σs (µm); the illuminant stays normalised to ∫ I ȳ dλ = 1.

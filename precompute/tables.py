@@ -51,7 +51,7 @@ class Tables:
     ``images``: float32, shape (L, G, G, 3), index [m, j (v), i (u), XYZ], row j = 0 at
     v = −2 (the bottom row of a Blender or OpenGL texture). ``w_range``: None for the
     paper's [−2, 0] everywhere, else float32 (G, G, 2) per-texel [w_lo, w_hi].
-    ``units``: "relative" (MODEL.md §3, the paper's) or "physical" (§7: the coefficients
+    ``units``: "relative" (docs/MODEL.md §3, the paper's) or "physical" (§7: the coefficients
     include 4πσs²/λ², and the runtime factor applies Schlick's reflectance once).
     """
 
@@ -140,7 +140,7 @@ class Tables:
     def evaluate(self, wi: np.ndarray, wv: np.ndarray, L: int | None = None, f0: float = DEFAULT_F0) -> np.ndarray:
         """XYZ for direction pairs (..., 3), as the shaders compute it.
 
-        Relative units: MODEL.md §3. Physical tables: the reflected radiance per unit
+        Relative units: docs/MODEL.md §3. Physical tables: the reflected radiance per unit
         irradiance facing the light, f·(n·ωi) (§7), with the illuminant normalised to
         ∫ I ȳ dλ = 1.
         """

@@ -1,4 +1,4 @@
-"""Method B, the paper's benchmark: Taylor tables in w (Dhillon et al. 2014; MODEL.md §5).
+"""Method B, the paper's benchmark: Taylor tables in w (Dhillon et al. 2014; docs/MODEL.md §5).
 
 With mean-centred heights and k = 2π/λ, p = Σ_n (i k w h)^n/n!, so
 S = Σ_n (i k w)^n A_n with A_n the windowed DFT{h^n}/n!, and |S|² = Σ_p (k w)^p D_p,

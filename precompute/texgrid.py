@@ -1,4 +1,4 @@
-"""The non-linear (u, v) texel grid of MODEL.md §4 and the shader's lookup.
+"""The non-linear (u, v) texel grid of docs/MODEL.md §4 and the shader's lookup.
 
 ``2N+1`` samples per axis at ``u_i = E (i/N)^p``, ``i = −N…N`` (paper: p = 5,
 N = 250, extent E = 2). A lookup maps u to the normalised texture coordinate
@@ -76,5 +76,5 @@ def bilinear_lookup(image: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarr
     return top * (1 - fy) + bottom * fy
 
 
-#: The paper's grid (MODEL.md §4): 501² texels at u = 2 (i/250)^5.
+#: The paper's grid (docs/MODEL.md §4): 501² texels at u = 2 (i/250)^5.
 PAPER_GRID = TexelGrid()

@@ -59,7 +59,7 @@ class InputError(ValueError):
     """An input refused before any work starts; the message is one line naming the value or file and why."""
 
 
-#: The visible range of the spectral integrals (nm); MODEL.md §1.
+#: The visible range of the spectral integrals (nm); docs/MODEL.md §1.
 VISIBLE_RANGE_NM = (380.0, 780.0)
 SHORTEST_WAVELENGTH_UM = VISIBLE_RANGE_NM[0] / 1000.0
 #: Illuminants known by name (colour-science's spectra).

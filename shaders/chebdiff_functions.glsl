@@ -25,7 +25,7 @@
  *   float chebdiff_grid_exponent  p (5 for the paper's grid)
  *   float chebdiff_grid_extent    E (2 unless the grid is cropped)
  *   float chebdiff_f0             Schlick F0 (0.04)
- *   int   chebdiff_units          0 = relative units (the paper's), 1 = physical tables (MODEL.md §7)
+ *   int   chebdiff_units          0 = relative units (the paper's), 1 = physical tables (docs/MODEL.md §7)
  *
  * Entry points:
  *   vec3 chebdiff_xyz(vec3 wi, vec3 wv)  XYZ = K · max(Σ, 0) for one light, ωi and ωv

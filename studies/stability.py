@@ -3,7 +3,7 @@
 Each ``*_cases`` function measures one group and returns :class:`Case` records: the
 expectation in words, what was measured in words, and the measured numbers. Nothing
 here judges a case: ``tests/test_stability.py`` asserts every expectation on the numbers
-against facts that do not come from this code (MODEL.md's oracles, Method BR, the
+against facts that do not come from this code (docs/MODEL.md's oracles, Method BR, the
 grating equation, float16's range), and ``studies/full_report.py`` shows the cases as
 the report's stability section (:func:`report_lines`, :func:`write_csv`).
 

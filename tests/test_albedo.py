@@ -1,4 +1,4 @@
-"""Directional albedo in physical units (precompute.albedo, MODEL.md §7): energy of flat and measured fields."""
+"""Directional albedo in physical units (precompute.albedo, docs/MODEL.md §7): energy of flat and measured fields."""
 from __future__ import annotations
 
 import math
@@ -29,7 +29,7 @@ WIDE_LOBES = {(1.0, 60.0)}
 
 
 def flat_model_albedo(incidence_deg: float, wavelength_um: float, sigma_s_um: float, f0: float = SKIN_F0) -> float:
-    """MODEL.md §7's BRDF of a flat field, |S|² = exp(−(u² + v²)/(λ ξf)²), times cos θv, integrated over the
+    """docs/MODEL.md §7's BRDF of a flat field, |S|² = exp(−(u² + v²)/(λ ξf)²), times cos θv, integrated over the
     visible hemisphere by Gauss–Legendre panels in (θv, φv): independent of Method BR and of the module's grid."""
     nodes, node_weights = np.polynomial.legendre.leggauss(20)
 
@@ -91,7 +91,7 @@ def test_flat_field_reflects_fresnel(wavelength_nm, sigma_s_um, incidence_deg):
     """A flat field's directional albedo is Schlick's R(θi) within 1 %, at every wavelength and σs.
 
     Except where the lobe is wide (σs = 1 µm at θi = 60°): there R(θd) and G/w² vary across it and part
-    of it falls below the horizon, so MODEL.md §7's formula itself gives +7.6 % (400 nm) to +17 % (700 nm)
+    of it falls below the horizon, so docs/MODEL.md §7's formula itself gives +7.6 % (400 nm) to +17 % (700 nm)
     over R(θi). There the albedo is compared with that formula's own integral over the visible hemisphere
     (:func:`flat_model_albedo`), not with R(θi). Elsewhere the formula's departure is at most +0.98 %
     (σs = 1 µm, 30°, 700 nm). All of the light lies in the specular cone.
@@ -142,11 +142,11 @@ def snake_field(snake: str, request):
 @pytest.mark.parametrize("snake", ["sunbeam", "corn"])
 @pytest.mark.parametrize("incidence_deg", [0.0, 30.0, 60.0])
 def test_snake_keeps_at_most_the_incident_energy(snake, incidence_deg, flat_white_60, request):
-    """A measured field's lobes keep at most the incident energy above the horizon (MODEL.md §7, white light E,
+    """A measured field's lobes keep at most the incident energy above the horizon (docs/MODEL.md §7, white light E,
     luminance Y): ρ/R(θi) = energy + departure with energy ≤ 1, the rest diffracted below the horizon.
 
     The departure is the formula's own weighting R(θd)·G/w² against R(θi), +1.9 % already for a flat field
-    at 60° (MODEL.md: "+2 % at 60° for σs = 2.5 µm"). So ρ ≤ R(θi) + 1 % holds where the energy lost outweighs
+    at 60° (docs/MODEL.md: "+2 % at 60° for σs = 2.5 µm"). So ρ ≤ R(θi) + 1 % holds where the energy lost outweighs
     it, everywhere but the Sunbeam at 60° (:data:`ABOVE_FRESNEL`; the product's own tables confirm that
     integral in :func:`test_tables_reproduce_the_formulas_albedo`).
     """

@@ -1,4 +1,4 @@
-"""Lights of visible size and the BRDF's importance sampling, against Monte-Carlo references of MODEL.md §6.
+"""Lights of visible size and the BRDF's importance sampling, against Monte-Carlo references of docs/MODEL.md §6.
 
 The references integrate ``Tables.evaluate`` over each light's exact shape with many
 stratified samples (no importance sampling); the shaders' estimators

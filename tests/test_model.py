@@ -1,4 +1,4 @@
-"""Method BR against the analytic facts of MODEL.md §3 and a direct double sum."""
+"""Method BR against the analytic facts of docs/MODEL.md §3 and a direct double sum."""
 from __future__ import annotations
 
 import numpy as np

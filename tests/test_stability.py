@@ -1,6 +1,6 @@
 """Numerical stability: the numbers ``studies/stability.py`` measures, against expectations of their own.
 
-The study measures; every bound here comes from outside the code under test: MODEL.md's
+The study measures; every bound here comes from outside the code under test: docs/MODEL.md's
 facts (a flat field is a mirror with Y = 1 at its peak; every output is finite, ≥ 0 and 0
 below the horizon), Method BR as the reference, the grating equation u = −nλ/d, float16's
 range, and the command line's contract (exit 2, a message naming the file, nothing written).
@@ -89,7 +89,7 @@ def test_convergence_warning_when_the_tolerance_is_out_of_reach(tmp_path):
 
 
 def test_extreme_geometry_is_finite_non_negative_and_dark_below_the_horizon():
-    """MODEL.md §2: finite, ≥ 0 for every input; 0 where n·ωi ≤ 0 or n·ωv ≤ 0 (no floating-point error)."""
+    """docs/MODEL.md §2: finite, ≥ 0 for every input; 0 where n·ωi ≤ 0 or n·ωv ≤ 0 (no floating-point error)."""
     cases = _by_name(stability.geometry_cases())
     edge = cases.pop("lookups beyond |u| = 2")
     assert set(cases) == {"BR", "M paper", "M reachable", "M scene", "B L=9"}
@@ -119,7 +119,7 @@ def test_laser_lines_keep_their_wavelength(tmp_path):
 
 def test_degenerate_fields(tmp_path):
     cases = _by_name(stability.degenerate_cases(tmp_path))
-    mirror = cases["constant field (mirror)"]  # MODEL.md oracle 3: a constant field is a mirror
+    mirror = cases["constant field (mirror)"]  # docs/MODEL.md oracle 3: a constant field is a mirror
     assert mirror["theta_deg"][:3] == [0.0, 5.0, 10.0]
     for key, peak_tol, far_tol in (("br_y", 1e-9, 1e-9), ("m_y", 1e-5, 1e-6), ("b_y", 1e-5, 1e-6)):
         y = mirror[key]

@@ -1,7 +1,7 @@
 """The diffraction term lit by the scene as a material is: every light, its shape, shadows, the world.
 
 Real Cycles and EEVEE renders of the plane of ``test_material_render`` against NumPy
-references of MODEL.md §6: ``Tables.evaluate`` times each light's irradiance computed here
+references of docs/MODEL.md §6: ``Tables.evaluate`` times each light's irradiance computed here
 from Blender's light conventions, or its integral over the light's exact shape (stratified
 quadrature, no importance sampling). Lights of visible size and the world are integrated by
 sampling, so their renders use many samples and compare luminance (the gamut map acts per
@@ -312,7 +312,7 @@ def equirect_lookup(image: np.ndarray, directions: np.ndarray) -> np.ndarray:
 
 def world_reference(tables, radiance_of, frame, view, n: int = 400):
     """Linear Rec.709 per point: Σ over (u, v) cells (uniform in the tables' texture coordinate: fine at
-    the mirror direction) of L_world(ωi) (f cos θi) / cos θi du dv, MODEL.md §6 with du dv = cos θi dωi;
+    the mirror direction) of L_world(ωi) (f cos θi) / cos θi du dv, docs/MODEL.md §6 with du dv = cos θi dωi;
     the term's XYZ is converted to RGB before it meets the world's RGB radiance."""
     grid = tables.grid
     s = (np.arange(n) + 0.5) / n
