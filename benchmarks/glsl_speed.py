@@ -26,7 +26,7 @@ reference's 99.5th-percentile Y, :func:`precompute.errors.table_error_split`) on
 coarser grid (N = 100) for speed; that error does not depend on the grid much.
 
 :func:`glsl_frame_cost` is the report's shader cost in these units (``studies/full_report.py``
-passes it to ``precompute.report.run_measurements``).
+passes it to ``analysis.report.run_measurements``).
 """
 from __future__ import annotations
 
@@ -114,7 +114,7 @@ def frame_time_s(tables, L: int, width: int = 1024, height: int = 1024, frames: 
 
 
 def glsl_frame_cost(tables, L: int) -> tuple[float, str]:
-    """A shader cost for ``precompute.report.run_measurements``: GLSL seconds per 1024² frame."""
+    """A shader cost for ``analysis.report.run_measurements``: GLSL seconds per 1024² frame."""
     return frame_time_s(tables, L, width=1024, height=1024), "glsl_s_per_1024sq_frame"
 
 

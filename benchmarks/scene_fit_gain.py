@@ -12,7 +12,7 @@ animated camera and the material's circling point light over frames 1…48, at m
 ``--max-vertices`` vertices of the snake); the fit uses those direction pairs, and
 the error is measured with Method BR at *other* direction pairs of the same scene
 (the frames half-way between the analysed ones, ``--eval-pairs`` of them), so the fit
-is not judged only at its own samples. ``precompute.scene_domain.measure_scene_gain``
+is not judged only at its own samples. ``analysis.scene_gain.measure_scene_gain``
 does the bakes: the full paper domain at ``--full-resolution`` sets the target error
 (the smallest L within 10 % of its best), then scene-fitted grids (exponents 5 and 2)
 and full-domain grids of every size in ``--sizes``; the cheapest of each kind that
@@ -64,7 +64,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="chebdiff-bench-"))
-    sys.path.insert(0, str(ROOT / "scripts"))
+    sys.path[:0] = [str(ROOT), str(ROOT / "scripts")]  # analysis/ and the demo scene builder
     import bpy
 
     if bpy.app.version < (5, 0, 0):
@@ -74,6 +74,8 @@ def main(argv=None) -> int:
 
     pkg = make_demo_blend.load_package()
     sub = lambda name: make_demo_blend.submodule(pkg, name)  # noqa: E731
+    from analysis import scene_gain
+
     analysis, bake_job = sub("chebdiff_addon.scene_analysis"), sub("chebdiff_addon.bake_job")
     scene_domain = sub("precompute.scene_domain")
     bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()))
@@ -103,7 +105,7 @@ def main(argv=None) -> int:
 
     field, _ = bake_job.load_field(bake_job.settings_from_material(material))
     sizes = tuple(int(x) for x in args.sizes.split(","))
-    gain = scene_domain.measure_scene_gain(field, samples.wi[samples.lit], samples.wv[samples.lit],
+    gain = scene_gain.measure_scene_gain(field, samples.wi[samples.lit], samples.wv[samples.lit],
                                            full_resolution=args.full_resolution, sizes=sizes, max_L=args.max_L,
                                            eval_wi=ewi[pick], eval_wv=ewv[pick], w_margin=analysis.FIT_W_MARGIN,
                                            log=lambda m: print(f"  {m}", flush=True))
@@ -127,7 +129,7 @@ def main(argv=None) -> int:
                   f"p95 by L " + ", ".join(f"{e:.1e}" for e in errs), flush=True)
             for L, e in enumerate(errs, 1):
                 if e <= gain.target_p95:
-                    c = scene_domain.Config("scene", size, fit.domain.extent, L, tables.nbytes(4, L), bake_s, e,
+                    c = scene_gain.Config("scene", size, fit.domain.extent, L, tables.nbytes(4, L), bake_s, e,
                                             e, e, fit.domain.mean_w_width, 2.0)
                     if addon_best is None or c.bytes_float32 < addon_best[0].bytes_float32:
                         addon_best = (c, dilate)

@@ -1,4 +1,4 @@
-"""Command line: ``python -m precompute bake|eval|slice|info|report|figures …``.
+"""Command line: ``python -m precompute bake|eval|slice|info …``.
 
 Every command checks all of its inputs with :mod:`.validation` before any work
 starts. Every failure prints one line ``error: <value or file>: <problem>`` on
@@ -6,6 +6,8 @@ stderr and exits with 2 (Ctrl-C: 130, SIGTERM: 143, SIGHUP: 129); nothing is
 written then, since outputs are written under a unique temporary name beside them
 and only replace their path when complete (:mod:`.outputs`).
 ``--quiet`` (no progress bar or summary) goes before or after the subcommand.
+The error report and the paper's figures are ``python -m analysis report|figures``,
+which reuse this module's checks and error handling (:func:`run`).
 """
 from __future__ import annotations
 
@@ -18,7 +20,6 @@ import warnings
 
 import numpy as np
 
-from . import figures, figures_page, report, report_page
 from .chebyshev import DEFAULT_MAX_L, DEFAULT_TOL, DOMAINS, bake_chebyshev, coefficient_decay, node_count
 from .coherence import band_halfwidth_bins, coherence_model
 from .geometry import DEFAULT_F0, UNITS
@@ -40,18 +41,15 @@ from .validation import (
     check_gain,
     check_height_um,
     check_illuminant,
-    check_incidence_deg,
     check_L,
     check_max_L,
     check_memory,
-    check_output_folder,
     check_output_path,
     check_pixel_size_um,
     check_resolution,
     check_sigma_s_um,
     check_slice_size,
     check_tiles,
-    check_tolerance,
     reference_bytes_per_pair,
     slice_bytes_per_pixel,
 )
@@ -138,7 +136,7 @@ def _check_field_settings(args) -> None:
         args.sigma_s_um = check_sigma_s_um(args.sigma_s_um, "--sigma-s-um")
 
 
-def _checked_field(args) -> tuple[HeightField, SpectralWeights]:
+def checked_field(args) -> tuple[HeightField, SpectralWeights]:
     """The height field and the illuminant's weights, every setting checked against them."""
     _check_field_settings(args)
     field = load_field(args)
@@ -152,7 +150,7 @@ def _checked_field(args) -> tuple[HeightField, SpectralWeights]:
     return field, spectral_weights(args.illuminant)
 
 
-def _band_bins(field: HeightField, args) -> int:
+def band_bins(field: HeightField, args) -> int:
     """DFT bins per axis that Method BR's coherence window reads (its memory per pair and wavelength)."""
     sigma, tiling = coherence_model(field.heights_um.shape, field.pixel_size_um, getattr(args, "sigma_s_um", None),
                                     getattr(args, "tiles", "auto"))
@@ -184,7 +182,7 @@ def cmd_bake(args) -> int:
     out = check_output_path(args.out, _inputs(args), ".exr", "--out")
     count = _bake_count(args)
     check_resolution(args.resolution, args.method, count, name="--resolution")
-    field, weights = _checked_field(args)
+    field, weights = checked_field(args)
     if args.method == "chebyshev":
         nodes = node_count(coefficient_decay(field.centred(), weights), count, DEFAULT_TOL)
         check_memory(bake_memory_bytes(args.resolution, "chebyshev", count, nodes),
@@ -237,8 +235,8 @@ def cmd_eval(args) -> int:
         tables, L = _checked_tables(args)
         xyz, units = tables.evaluate(wi, wv, L=L, f0=f0), tables.units
     else:
-        field, weights = _checked_field(args)
-        check_memory(len(wi) * reference_bytes_per_pair(weights.count, _band_bins(field, args)),
+        field, weights = checked_field(args)
+        check_memory(len(wi) * reference_bytes_per_pair(weights.count, band_bins(field, args)),
                      f"--directions {args.directions}: Method BR for {len(wi)} pairs")
         xyz = reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, weights, f0, args.sigma_s_um,
                             units=args.units, tiles=args.tiles)
@@ -262,9 +260,9 @@ def cmd_slice(args) -> int:
         size = check_slice_size(args.size, slice_bytes_per_pixel(L or tables.count), "--size")
         xyz = tables_slice_xyz(tables, size, L=L, f0=f0)
     else:
-        field, weights = _checked_field(args)
+        field, weights = checked_field(args)
         size = check_slice_size(args.size, slice_bytes_per_pixel(None, weights.count,
-                                                                 _band_bins(field, args)), "--size")
+                                                                 band_bins(field, args)), "--size")
         xyz = reference_slice_xyz(field, size, args.illuminant, f0, args.sigma_s_um, args.tiles)
     with replacing(out) as partial:
         save_png(srgb_image(xyz, gain), partial)
@@ -302,82 +300,25 @@ def cmd_info(args) -> int:
     return 0
 
 
-def _check_report(args) -> None:
-    """Every option of ``report`` against the rules, the field and this machine's memory."""
-    check_output_folder(args.out, "--out")
-    max_L = check_max_L(args.max_L, "chebyshev", "--max-L")
-    taylor_L = check_max_L(args.taylor_max_L, "taylor", "--taylor-max-L")
-    check_resolution(args.resolution, "taylor", taylor_L, name="--resolution")
-    for resolution in args.interp_resolutions:
-        check_resolution(resolution, "chebyshev", max_L, name="--interp-resolutions")
-    check_gain(args.gain, "--gain")
-    check_tolerance(args.converge_tol, "--converge-tol")
-    for angle in args.albedo_angles:
-        check_incidence_deg(angle, "--albedo-angles")
-    if args.pairs < 1:
-        raise InputError(f"--pairs {args.pairs}: at least one direction pair is needed")
-    field, weights = _checked_field(args)
-    bins = _band_bins(field, args)
-    check_slice_size(args.slice_size, slice_bytes_per_pixel(None, weights.count, bins), "--slice-size")
-    check_memory(args.pairs * reference_bytes_per_pair(weights.count, bins),
-                 f"--pairs {args.pairs}: Method BR for {args.pairs} pairs")
-
-
-def cmd_report(args) -> int:
-    _check_report(args)
-    log = (lambda message: None) if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
-    result = report.run_measurements(args, shader_cost=report.evaluator_cost(args.seed + 1), log=log)
-    report_page.write_outputs(result, args, log=log)
-    return 0
-
-
-def _int_list(text: str) -> list[int]:
-    return [int(t) for t in text.split(",") if t.strip()]
-
-
-def _float_list(text: str) -> list[float]:
-    return [float(t) for t in text.split(",") if t.strip()]
-
-
-def add_report_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of ``report`` (what :func:`.report.run_measurements` reads)."""
-    parser.add_argument("heightfield", help="height-field file or " + BUILTIN_PREFIX + "|".join(BUILTIN_FIELDS))
-    parser.add_argument("--pixel-size-um", type=float, default=None, help="pixel size in µm")
-    parser.add_argument("--height-um", type=float, default=None, help="height of full scale (integer images) in µm")
-    parser.add_argument("--illuminant", default="E", help="E, D65, A or a 'nm, value' CSV file")
-    parser.add_argument("--resolution", type=int, default=501, help="table resolution 2N+1 (default 501)")
-    parser.add_argument("--gain", type=float, default=PAPER_SLICE_GAIN_RU,
-                        help="display gain in RU for images and ΔE00")
-    parser.add_argument("--max-L", type=int, default=DEFAULT_MAX_L, help="Method M: L = 1…max-L from one bake")
-    parser.add_argument("--taylor-max-L", type=int, default=TAYLOR_DEFAULT_L, help="Method B: largest L")
-    parser.add_argument("--pairs", type=int, default=3000, help="random (ωi, ωv) pairs")
-    parser.add_argument("--slice-size", type=int, default=256, help="slice image size in pixels")
-    parser.add_argument("--interp-resolutions", type=_int_list, default=list(report.DEFAULT_INTERP_RESOLUTIONS),
-                        help="resolutions for the interpolation study, comma separated")
-    parser.add_argument("--converge-tol", type=float, default=report.DEFAULT_CONVERGE_TOL,
-                        help="Method B counts as converged when its w-only slice error p95 is below this")
-    parser.add_argument("--domain", default="paper", choices=DOMAINS[:2], help="Method M domain")
-    parser.add_argument("--albedo-angles", type=_float_list, default=list(report.DEFAULT_ALBEDO_ANGLES_DEG),
-                        help="incidence angles (degrees, comma separated) of the directional albedo in physical "
-                             "units; empty for none")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--no-scene", dest="scene", action="store_false", help="skip the scene-domain study")
-    parser.add_argument("--out", required=True, help="output folder")
-
-
-class _Parser(argparse.ArgumentParser):
+class CommandParser(argparse.ArgumentParser):
     """argparse whose refusal is the one ``error:`` line of every other refusal (no usage lines before it)."""
 
     def error(self, message):
         self.exit(2, f"error: {self.prog.split()[-1]}: {message}; see {self.prog} --help\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m precompute", description=__doc__.splitlines()[0])
+def command_parser(prog: str, description: str) -> tuple[CommandParser, argparse.ArgumentParser]:
+    """(a parser taking ``--quiet`` before the subcommand, the parent that takes it after one)."""
+    parser = CommandParser(prog=prog, description=description)
     parser.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     # After the subcommand too; SUPPRESS leaves a --quiet given before it in place.
     quiet = argparse.ArgumentParser(add_help=False)
     quiet.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress bar or summary")
+    return parser, quiet
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser, quiet = command_parser("python -m precompute", __doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
 
     bake = commands.add_parser("bake", parents=[quiet], help="bake lookup tables into one EXR file")
@@ -412,13 +353,6 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("tables")
     info.set_defaults(run=cmd_info)
 
-    rep = commands.add_parser("report", parents=[quiet], help="error against run time and memory, against Method BR")
-    add_report_arguments(rep)
-    rep.set_defaults(run=cmd_report)
-
-    fig = commands.add_parser("figures", parents=[quiet], help="the paper's Figures 3–5 for its five test fields")
-    figures.add_arguments(fig)
-    fig.set_defaults(run=figures_page.run_command)
     return parser
 
 
@@ -449,8 +383,12 @@ def _summary(text: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    return run(build_parser(), argv)
+
+
+def run(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
+    """Parse ``argv`` and run its subcommand; every failure becomes one ``error:`` line and an exit code."""
     _open_standard_streams()
-    parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)

@@ -4,7 +4,7 @@ Both read only a table set (its metadata, or its stored coefficients), so the ad
 re-picks L after every bake and whenever the tolerance changes without touching the
 height field. Errors are relative to the peak sample of Y (the specular peak of a
 flat mirror is Y = 1, docs/MODEL.md §3); they cover the w-approximation at texel centres,
-not the (u, v) interpolation, which depends on the texel grid (``precompute.report``
+not the (u, v) interpolation, which depends on the texel grid (``analysis.report``
 measures both against Method BR).
 """
 from __future__ import annotations

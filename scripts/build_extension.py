@@ -4,7 +4,7 @@
     python scripts/build_extension.py --out dist [--split-platforms] [--no-wheels]
 
 The repository is staged into ``build/extension_src`` (the manifest's exclusions
-applied, so tests/, studies/, benchmarks/, scripts/, .venv/ ... stay out). With wheels (the default) the
+applied, so tests/, studies/, analysis/, benchmarks/, scripts/, .venv/ ... stay out). With wheels (the default) the
 Python packages Blender does not bundle are downloaded once into ``build/wheels/<platform>/py<X.Y>``
 for every Python a supported Blender runs (``PYTHON_VERSIONS``: 3.11 for Blender 4.2-5.0, 3.13 for
 5.1 and newer; ``pip download --only-binary=:all: --no-deps --platform ... --python-version X.Y``)

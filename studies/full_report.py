@@ -1,9 +1,9 @@
-"""The full error report: ``python -m precompute report`` with GLSL frame times and the stability cases.
+"""The full error report: ``python -m analysis report`` with GLSL frame times and the stability cases.
 
     .venv/bin/python studies/full_report.py ../shared/data/xenopeltis_unicolor_100.png \
         --pixel-size-um 0.1 --height-um 0.44 --out docs/report_sunbeam
 
-Takes the options of ``python -m precompute report`` and adds ``--no-glsl`` and
+Takes the options of ``python -m analysis report`` and adds ``--no-glsl`` and
 ``--no-stability``. The shader-cost column is the GLSL seconds per 1024² frame of
 ``benchmarks/glsl_speed.py`` when a standalone OpenGL context opens (``--no-glsl`` or no
 EGL: the NumPy evaluator's seconds per 10⁶ lookups, as the command line measures); the
@@ -20,8 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from precompute import report, report_page  # noqa: E402
-from precompute.cli import add_report_arguments  # noqa: E402
+from analysis import report, report_page  # noqa: E402
+from analysis.cli import add_report_arguments  # noqa: E402
 from precompute.heightfield import HeightFieldError  # noqa: E402
 from precompute.spectra import SpectrumError  # noqa: E402
 

@@ -1,4 +1,4 @@
-"""Directional albedo in physical units (precompute.albedo, docs/MODEL.md §7): energy of flat and measured fields."""
+"""Directional albedo in physical units (analysis.albedo, docs/MODEL.md §7): energy of flat and measured fields."""
 from __future__ import annotations
 
 import math
@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from precompute.albedo import (
+from analysis.albedo import (
     Albedo,
     directional_albedo,
     hemisphere_grid,

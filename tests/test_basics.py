@@ -127,7 +127,7 @@ def test_runtime_modules_leave_scipy_and_colour_unloaded():
     code = (
         "import sys\n"
         "import precompute.tables, precompute.tablefile, precompute.errorbound, precompute.readers\n"
-        "import precompute.procedural, precompute.glsl, precompute.working_space, precompute.report\n"
+        "import precompute.procedural, precompute.glsl, precompute.working_space, analysis.report\n"
         "print(sorted(m for m in ('scipy', 'colour', 'OpenEXR') if m in sys.modules))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1],

@@ -1,4 +1,5 @@
-"""`python -m precompute` end to end, in subprocesses, as a user runs it."""
+"""`python -m precompute` (and `python -m analysis` for report and figures) end to end, in subprocesses, as a
+user runs it."""
 from __future__ import annotations
 
 import hashlib
@@ -17,8 +18,13 @@ from PIL import Image
 ROOT = Path(__file__).resolve().parents[1]
 
 
+#: The subcommands of ``python -m analysis``; every other one is ``python -m precompute``'s.
+ANALYSIS_COMMANDS = ("report", "figures")
+
+
 def run(*args, check=True):
-    proc = subprocess.run([sys.executable, "-m", "precompute", *map(str, args)], cwd=ROOT,
+    package = "analysis" if args and str(args[0]) in ANALYSIS_COMMANDS else "precompute"
+    proc = subprocess.run([sys.executable, "-m", package, *map(str, args)], cwd=ROOT,
                           capture_output=True, text=True, timeout=300)
     if check and proc.returncode != 0:
         raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")

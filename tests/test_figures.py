@@ -1,4 +1,4 @@
-"""``python -m precompute figures``: a reduced run (24² slices, 61² tables, B up to L = 7) and its checks."""
+"""``python -m analysis figures``: a reduced run (24² slices, 61² tables, B up to L = 7) and its checks."""
 from __future__ import annotations
 
 import csv
@@ -8,8 +8,8 @@ import re
 import numpy as np
 import pytest
 
-from precompute import cli, figures
-from precompute.figures_page import claim_two_tables
+from analysis import cli, figures
+from analysis.figures_page import claim_two_tables
 
 FIELD_KEYS = [f.key for f in figures.FIELDS]
 REDUCED = ["--resolution", "61", "--slice-size", "24", "--image-size", "24", "--pairs", "64", "--max-L", "4",

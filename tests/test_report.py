@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 from conftest import ROOT
 
-from precompute import cli, errors, report
+from analysis import cli, report
+from analysis.report_page import pareto_front
+from precompute import errors
 from precompute.chebyshev import bake_chebyshev
 from precompute.errorbound import auto_L, estimate_error_by_L
 from precompute.procedural import finger_nanostructure
-from precompute.report_page import pareto_front
 from precompute.slices import srgb_image
 from precompute.spectra import spectral_weights
 from precompute.taylor import bake_taylor
@@ -150,7 +151,7 @@ def test_report_refuses_bad_input(tmp_path):
 
 
 def test_cli_has_report_subcommand():
-    proc = subprocess.run([sys.executable, "-m", "precompute", "report", "--help"], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-m", "analysis", "report", "--help"], capture_output=True, text=True,
                           cwd=str(ROOT), timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert "--taylor-max-L" in proc.stdout

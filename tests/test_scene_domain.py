@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from analysis import scene_gain as sg
 from precompute import scene_domain as sd
 from precompute.chebyshev import bake_chebyshev
 from precompute.errors import reference_scale, relative_error
@@ -15,7 +16,7 @@ from precompute.texgrid import TexelGrid
 
 @pytest.fixture(scope="module")
 def orbit():
-    return sd.orbit_directions(azimuths=36, elevations=(30.0, 40.0, 50.0, 60.0), seed=0)
+    return sg.orbit_directions(azimuths=36, elevations=(30.0, 40.0, 50.0, 60.0), seed=0)
 
 
 @pytest.fixture(scope="module")
@@ -43,8 +44,8 @@ def test_fit_covers_every_sample_and_crops(orbit):
 
 def test_fit_covers_nearby_directions_of_the_same_scene():
     """Densely sampled (as the add-on samples cameras and lights), other views of the orbit fall inside."""
-    dense = sd.orbit_directions(azimuths=240, elevations=tuple(np.linspace(30, 60, 16)), seed=0)
-    other = sd.orbit_directions(azimuths=50, elevations=(31.0, 44.0, 58.0), seed=5)
+    dense = sg.orbit_directions(azimuths=240, elevations=tuple(np.linspace(30, 60, 16)), seed=0)
+    other = sg.orbit_directions(azimuths=50, elevations=(31.0, 44.0, 58.0), seed=5)
     for size, exponent in ((41, 5.0), (101, 2.0)):
         dom = sd.fit_scene_domain(*sd.scene_uvw(*dense), size, exponent=exponent)
         assert sd.coverage(dom, *sd.scene_uvw(*other)) > 0.99
@@ -69,7 +70,7 @@ def test_fit_rejects_empty_and_mismatched():
 def test_scene_tables_beat_paper_tables_at_equal_size(orbit, field):
     """At the same texel count and L, the scene-fitted tables are more accurate on the scene's directions."""
     wi, wv = orbit
-    ewi, ewv = sd.orbit_directions(azimuths=40, elevations=(33.0, 47.0, 57.0), seed=2)
+    ewi, ewv = sg.orbit_directions(azimuths=40, elevations=(33.0, 47.0, 57.0), seed=2)
     ref = reference_xyz(field.heights_um, field.pixel_size_um, ewi, ewv, spectral_weights("E"))
     scale = reference_scale(ref)
     dom = sd.fit_scene_domain(*sd.scene_uvw(wi, wv), 31, exponent=2.0)
@@ -84,8 +85,8 @@ def test_scene_tables_beat_paper_tables_at_equal_size(orbit, field):
 
 def test_measure_scene_gain(orbit, field):
     wi, wv = orbit
-    ewi, ewv = sd.orbit_directions(azimuths=30, elevations=(35.0, 55.0), seed=3)
-    gain = sd.measure_scene_gain(field, wi, wv, full_resolution=41, sizes=(21, 41), max_L=4, eval_wi=ewi,
+    ewi, ewv = sg.orbit_directions(azimuths=30, elevations=(35.0, 55.0), seed=3)
+    gain = sg.measure_scene_gain(field, wi, wv, full_resolution=41, sizes=(21, 41), max_L=4, eval_wi=ewi,
                                  eval_wv=ewv)
     assert {c.exponent for c in gain.tried if c.kind == "scene"} == {5.0, 2.0}
     assert gain.baseline.kind == "full" and gain.baseline.resolution == 41
@@ -94,11 +95,11 @@ def test_measure_scene_gain(orbit, field):
     assert gain.coverage > 0.9  # sparse samples here; see the dense test above
     s = gain.savings()
     assert 0 < s["memory_ratio"] <= 1
-    lines = sd.report_lines(gain)
+    lines = sg.report_lines(gain)
     assert any("scene-fitted" in line for line in lines)
 
 
 def test_write_csv(tmp_path, orbit, field):
-    gain = sd.measure_scene_gain(field, *orbit, full_resolution=21, sizes=(21,), max_L=2, exponents=(2.0,))
-    sd.write_csv(gain, tmp_path / "scene.csv")
+    gain = sg.measure_scene_gain(field, *orbit, full_resolution=21, sizes=(21,), max_L=2, exponents=(2.0,))
+    sg.write_csv(gain, tmp_path / "scene.csv")
     assert (tmp_path / "scene.csv").read_text().count("\n") == 1 + len(gain.tried)

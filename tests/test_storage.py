@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from analysis.report import random_pairs
 from precompute import storage
 from precompute.chebyshev import bake_chebyshev
 from precompute.procedural import finger_nanostructure
-from precompute.report import random_pairs
 from precompute.tables import Tables
 from precompute.taylor import bake_taylor
 from precompute.texgrid import TexelGrid

@@ -2,8 +2,10 @@
 
 - ``precompute/`` (the bpy-free core) and ``chebdiff_addon/`` (the Blender side) have no import
   cycles; the core imports no Blender module and neither imports a tool of the repository
-  (``tests/``, ``benchmarks/``, ``studies/``, ``scripts/``); inside the extension (which
-  imports as ``bl_ext.<repository>.chebdiff``) both reach their own modules by relative imports.
+  (``tests/``, ``benchmarks/``, ``studies/``, ``scripts/``) or ``analysis/``; inside the extension
+  (which imports as ``bl_ext.<repository>.chebdiff``) both reach their own modules by relative imports.
+- ``analysis/`` (the report, the figures and their studies) has no import cycles, imports no
+  Blender module, the add-on or a tool, and stays out of the extension with ``studies/``.
 - ``docs/ARCHITECTURE.md``'s "Data contract" section lists exactly the names and values of
   ``chebdiff_addon/contract.py``.
 
@@ -24,7 +26,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CORE, ADDON = "precompute", "chebdiff_addon"
+CORE, ADDON, ANALYSIS = "precompute", "chebdiff_addon", "analysis"
 #: The repository's tools: nothing shipped in the extension may import them.
 TOOLS = {"benchmarks", "tests", "studies", "scripts"}
 #: Blender's modules, which the core must never import (it runs outside Blender too).
@@ -101,6 +103,14 @@ def extension():
     return {name: _imports(name, tree, set(trees), {CORE, ADDON}) for name, tree in trees.items()}
 
 
+@pytest.fixture(scope="module")
+def analysis():
+    """Module name → its imports, for ``analysis/`` (resolved against the core's modules and its own)."""
+    trees = {**_modules(CORE), **_modules(ANALYSIS)}
+    return {name: _imports(name, tree, set(trees), {CORE, ANALYSIS}) for name, tree in trees.items()
+            if name.split(".")[0] == ANALYSIS}
+
+
 def _graph(extension, package: str) -> dict[str, set[str]]:
     inside = {name for name in extension if name == package or name.startswith(package + ".")}
     return {name: {i.target for i in extension[name] if i.target in inside and i.target != name} for name in inside}
@@ -120,14 +130,33 @@ def test_no_import_cycles(extension, package, minimum):
 
 
 def test_core_imports_no_blender_and_no_tools(extension):
-    forbidden = BLENDER | TOOLS | {ADDON}
+    forbidden = BLENDER | TOOLS | {ADDON, ANALYSIS}
     offending = {name: sorted(top & forbidden) for name, top in _tops(extension, CORE).items() if top & forbidden}
-    assert not offending, f"precompute/ imports Blender, the add-on or repository tools: {offending}"
+    assert not offending, f"precompute/ imports Blender, the add-on, analysis/ or repository tools: {offending}"
 
 
 def test_addon_imports_no_tools(extension):
-    offending = {name: sorted(top & TOOLS) for name, top in _tops(extension, ADDON).items() if top & TOOLS}
-    assert not offending, f"chebdiff_addon/ imports repository tools: {offending}"
+    forbidden = TOOLS | {ANALYSIS}
+    offending = {name: sorted(top & forbidden) for name, top in _tops(extension, ADDON).items() if top & forbidden}
+    assert not offending, f"chebdiff_addon/ imports analysis/ or repository tools: {offending}"
+
+
+def test_analysis_has_no_cycles_and_imports_only_the_core(analysis):
+    graph = _graph(analysis, ANALYSIS)
+    assert len(graph) >= 7
+    cycles = _cycles(graph)
+    assert not cycles, "import cycles in analysis/: " + "; ".join(" → ".join(c) for c in cycles)
+    forbidden = BLENDER | TOOLS | {ADDON}
+    offending = {name: sorted(top & forbidden) for name, top in _tops(analysis, ANALYSIS).items() if top & forbidden}
+    assert not offending, f"analysis/ imports Blender, the add-on or repository tools: {offending}"
+    assert any(CORE in top for top in _tops(analysis, ANALYSIS).values())
+
+
+def test_import_rules_see_an_import_of_analysis():
+    """The rules above can fail: a lazy import of analysis inside a core function is found."""
+    source = "def f():\n    from analysis import report\n"
+    found = _imports("precompute.x", ast.parse(source), {"analysis.report"}, {CORE})
+    assert {i.target.split(".")[0] for i in found} & {ANALYSIS}
 
 
 def test_extension_imports_itself_relatively(extension):
@@ -156,14 +185,15 @@ def test_cycle_finder_finds_a_cycle():
     assert _cycles({"a": {"b"}, "b": set()}) == []
 
 
-def test_studies_stay_out_of_the_extension():
+@pytest.mark.parametrize("folder", ["studies", ANALYSIS])
+def test_studies_and_analysis_stay_out_of_the_extension(folder):
     manifest = tomllib.loads((ROOT / "blender_manifest.toml").read_text(encoding="utf-8"))
-    assert "/studies/" in manifest["build"]["paths_exclude_pattern"]
+    assert f"/{folder}/" in manifest["build"]["paths_exclude_pattern"]
     build = ast.parse((ROOT / "scripts" / "build_extension.py").read_text(encoding="utf-8"))
     staged = next(node.value for node in build.body if isinstance(node, ast.Assign)
                   and any(getattr(t, "id", "") == "STAGED" for t in node.targets))
     names = {getattr(elt, "value", getattr(elt, "id", None)) for elt in staged.elts}
-    assert "precompute" in names and "studies" not in names
+    assert "precompute" in names and folder not in names
 
 
 # --------------------------------------------------------------------------- the data contract
@@ -231,7 +261,7 @@ def test_viewport_draws_as_many_lights_as_the_group_evaluates():
     assert _contract_entries()["MAX_LIGHTS"] == importlib.import_module(f"{CORE}.glsl").MAX_LIGHTS
 
 
-@pytest.mark.parametrize("package", [CORE, ADDON])
+@pytest.mark.parametrize("package", [CORE, ADDON, ANALYSIS])
 def test_layout_lists_every_module(package):
     """ARCHITECTURE.md's layout names every file of the package under the package's own entry."""
     layout = ARCHITECTURE.read_text(encoding="utf-8").split("## Layout\n", 1)[1].split("\n## ", 1)[0]

@@ -36,8 +36,8 @@ def test_manifest_fields():
     assert manifest["license"] == ["SPDX:GPL-3.0-or-later"]
     assert "files" in manifest["permissions"]
     excluded = " ".join(manifest["build"]["paths_exclude_pattern"])
-    for name in ("tests/", "benchmarks/", "scripts/", "docs/", ".venv/", "out/", "dist/", "build/", ".git*",
-                 "__pycache__/", "*.blend1", "Makefile", "pytest.ini", "requirements.txt", ".ci/"):
+    for name in ("tests/", "benchmarks/", "studies/", "analysis/", "scripts/", "docs/", ".venv/", "out/", "dist/",
+                 "build/", ".git*", "__pycache__/", "*.blend1", "Makefile", "pytest.ini", "requirements.txt", ".ci/"):
         assert name in excluded, name
 
 
@@ -46,9 +46,10 @@ def test_zip_contents(extension_zip):
     assert "blender_manifest.toml" in names and "__init__.py" in names
     for module in ("properties", "operators", "panels", "bake_job", "table_images", "batch"):
         assert f"chebdiff_addon/{module}.py" in names
-    assert "precompute/chebyshev.py" in names
+    assert "precompute/chebyshev.py" in names and "precompute/scene_domain.py" in names
     for name in names:
-        assert not name.startswith(("tests/", "scripts/", "docs/", "benchmarks/", ".venv", "build/", ".git")), name
+        assert not name.startswith(("tests/", "scripts/", "docs/", "benchmarks/", "studies/", "analysis/", ".venv",
+                                    "build/", ".git")), name
         assert "__pycache__" not in name and not name.endswith(".pyc"), name
 
 

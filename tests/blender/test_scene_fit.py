@@ -15,6 +15,8 @@ import sys
 import numpy as np
 import pytest
 
+from analysis.scene_gain import measure_scene_gain
+
 FIELD_PX = 64
 RESOLUTION = 51
 #: the scene fit's grid (exponent 2, the default): finer texels over the cropped extent
@@ -215,12 +217,11 @@ def test_frame_change_check_is_throttled_and_cheap_only(empty_scene, bpy_module,
 
 def test_scene_tables_match_reference_and_save(empty_scene, bpy_module, fitted):
     """The add-on's scene bake against Method BR at the scene's own directions, and the
-    gain over full-domain tables at equal error (precompute.scene_domain.measure_scene_gain)."""
+    gain over full-domain tables at equal error (analysis.scene_gain.measure_scene_gain)."""
     ext = empty_scene
     scene, grid, material, sun, camera = fitted
     reference_scale, relative_error = _pc(ext, "errors").reference_scale, _pc(ext, "errors").relative_error
     reference_xyz = _pc(ext, "reference").reference_xyz
-    measure_scene_gain = _pc(ext, "scene_domain").measure_scene_gain
     spectral_weights = _pc(ext, "spectra").spectral_weights
 
     samples = _analysis(ext).analyse_scene(scene, material, max_frames=24, max_vertices=400)

@@ -30,11 +30,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import errors
-from .errorbound import estimate_error_by_L
-from .geometry import normal_incidence_view_grid, shading_factor
-from .readers import load_named_heightfield
-from .texgrid import TexelGrid
+from precompute import errors
+from precompute.errorbound import estimate_error_by_L
+from precompute.geometry import normal_incidence_view_grid, shading_factor
+from precompute.readers import load_named_heightfield
+from precompute.texgrid import TexelGrid
 
 DEFAULT_INTERP_RESOLUTIONS = (251, 501, 1001)
 DEFAULT_ALBEDO_ANGLES_DEG = (0.0, 30.0, 60.0)
@@ -168,14 +168,15 @@ def taylor_L_candidates(max_L: int) -> list[int]:
 def run_measurements(args, shader_cost: ShaderCost, log=print) -> dict:
     """Everything the report shows, as plain data (rows for metrics.csv and extras).
 
-    ``args`` holds the options of ``python -m precompute report`` (``precompute.cli``);
+    ``args`` holds the options of ``python -m analysis report`` (``analysis.cli``);
     ``shader_cost`` measures the run time of each table set (:data:`ShaderCost`).
     """
+    from precompute.chebyshev import bake_chebyshev
+    from precompute.reference import reference_xyz
+    from precompute.spectra import spectral_weights
+    from precompute.taylor import bake_taylor
+
     from .albedo import directional_albedo
-    from .chebyshev import bake_chebyshev
-    from .reference import reference_xyz
-    from .spectra import spectral_weights
-    from .taylor import bake_taylor
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -239,11 +240,11 @@ def run_measurements(args, shader_cost: ShaderCost, log=print) -> dict:
     result = {"rows": rows, "images": images, "setup": setup, "br_time_s": br_time, "cheb_main": cheb_main,
               "taylor_converged_at": converged_at, "field": field, "albedo": albedos}
     if args.scene:
-        from . import scene_domain
+        from . import scene_gain
 
         t0 = time.perf_counter()
-        sizes = tuple(sorted({s for s in scene_domain.DEFAULT_SIZES if s < args.resolution} | {args.resolution}))
-        result["scene"] = scene_domain.synthetic_scene_report(field, args.illuminant, full_resolution=args.resolution,
+        sizes = tuple(sorted({s for s in scene_gain.DEFAULT_SIZES if s < args.resolution} | {args.resolution}))
+        result["scene"] = scene_gain.synthetic_scene_report(field, args.illuminant, full_resolution=args.resolution,
                                                               sizes=sizes, max_L=args.max_L, log=log)
         log(f"scene domain study: {time.perf_counter() - t0:.1f} s")
     return result

@@ -17,12 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
+from precompute.coherence import default_sigma_s_um
+from precompute.errorbound import auto_L
+from precompute.geometry import SKIN_F0
+from precompute.slices import save_png, srgb_image
+
 from .albedo import SPECULAR_CONE_TOL
-from .coherence import default_sigma_s_um
-from .errorbound import auto_L
-from .geometry import SKIN_F0
 from .report import FIGURE_B_L, FIGURE_M_L, Setup, exposure_gain
-from .slices import save_png, srgb_image
 
 #: Errors within this fraction count as equal (converged tables share the interpolation floor).
 EQUAL_ERROR_SLACK = 0.01
@@ -161,9 +162,9 @@ def write_report(result: dict, args, out: Path, plots: list[str], sections: tupl
     for section in sections:
         lines += section
     if "scene" in result:
-        from . import scene_domain
+        from . import scene_gain
 
-        lines += scene_domain.report_lines(result["scene"])
+        lines += scene_gain.report_lines(result["scene"])
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -206,7 +207,7 @@ def _slice_lines(result: dict, args) -> list[str]:
 def _shader_cost_note(kind: str) -> str:
     if kind.startswith("numpy"):
         return (" — the NumPy evaluator (`Tables.evaluate`, the shaders' specification) on this CPU "
-                "(`python -m precompute report`; `studies/full_report.py` times the GLSL shader instead), so these "
+                "(`python -m analysis report`; `studies/full_report.py` times the GLSL shader instead), so these "
                 "are CPU numbers and only their ratios between L carry over to a GPU.")
     return (" — `benchmarks/glsl_speed.frame_time_s`: seconds per 1024² frame of the GLSL shader (median of 5 "
             "frames). Where the OpenGL context is Mesa llvmpipe (the project's machines) that is CPU software "
@@ -295,7 +296,7 @@ def albedo_lines(result: dict, args) -> list[str]:
     return (["## Physical brightness: directional albedo", "",
              f"ρ(θi) = ∫ f cos θv dωv of the physical BRDF (docs/MODEL.md §7: R(θd)·(4πσs²/λ²)·(G/w²)·|S|², Schlick R "
              f"with F0 = {SKIN_F0:g}, σs = {sigma:g} µm), luminance Y of illuminant {args.illuminant}, by Method BR "
-             "over the visible hemisphere (`precompute.albedo`, light at azimuth 90° as in the slices): the fraction "
+             "over the visible hemisphere (`analysis.albedo`, light at azimuth 90° as in the slices): the fraction "
              "of the incident light the patch reflects. R(θi) is a flat mirror's. *In the lobes*: the part of ρ "
              f"outside the specular cone |(u, v)| < {albedos[0].cone_radius_uv:.3f} around the mirror direction, "
              f"which holds all but {SPECULAR_CONE_TOL:g} of a flat field's lobe. ρ/R = energy + departure. *Energy*: "
@@ -367,9 +368,9 @@ def write_outputs(result: dict, args, log=print, sections: tuple[list[str], ...]
     extra = {"taylor_converged_at": result["taylor_converged_at"], "br_time_s": result["br_time_s"],
              "scale_slice": result["setup"].scale_slice, "scale_pairs": result["setup"].scale_pairs}
     if "scene" in result:
-        from . import scene_domain
+        from . import scene_gain
 
-        scene_domain.write_csv(result["scene"], out / "scene.csv")
+        scene_gain.write_csv(result["scene"], out / "scene.csv")
     (out / "summary.json").write_text(json.dumps(extra, indent=1))
     path = write_report(result, args, out, plots, sections)
     log(f"wrote {path}")

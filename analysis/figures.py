@@ -37,13 +37,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import errors
-from .coherence import default_sigma_s_um
-from .geometry import lookup_coordinates, normal_incidence_view_grid, slice_view_grid
-from .procedural import blazed_grating, builtin_field, random_field
-from .readers import load_heightfield
+from precompute import errors
+from precompute.coherence import default_sigma_s_um
+from precompute.geometry import lookup_coordinates, normal_incidence_view_grid, slice_view_grid
+from precompute.procedural import blazed_grating, builtin_field, random_field
+from precompute.readers import load_heightfield
+from precompute.texgrid import TexelGrid
+
 from .report import DEFAULT_CONVERGE_TOL, Setup, SnappedReferences, exposure_gain, measure_tables, random_pairs
-from .texgrid import TexelGrid
 
 #: The paper's patch: 65 µm × 65 µm, 4σs = 65 µm (its Section 4, "Data").
 PAPER_PATCH_UM = 65.0
@@ -229,7 +230,7 @@ def _no_shader_cost(tables, L: int) -> tuple[float, str]:
 
 def make_setup(field, weights, gain: float, slice_size: int, pairs: int, seed: int) -> tuple[Setup, float]:
     """The report's :class:`~.report.Setup` at normal incidence, and the seconds BR took."""
-    from .reference import reference_xyz
+    from precompute.reference import reference_xyz
 
     wi, wv, inside = normal_incidence_view_grid(slice_size)
     pwi, pwv = random_pairs(pairs, seed)
@@ -286,9 +287,9 @@ def born_check(field, taylor3, setup: Setup, eps: float = BORN_EPS, min_radius: 
 
 def measure_field(spec: FigureField, field, args, log=print) -> dict:
     """Every row and slice of one field: M L = 1…max_L, B until it meets its targets, B's 2 tables."""
-    from .chebyshev import bake_chebyshev
-    from .spectra import spectral_weights
-    from .taylor import bake_taylor_set
+    from precompute.chebyshev import bake_chebyshev
+    from precompute.spectra import spectral_weights
+    from precompute.taylor import bake_taylor_set
 
     weights = spectral_weights(args.illuminant)
     gain = project_gain(spec.paper_gain_ru, min(field.size_um))
@@ -380,7 +381,7 @@ def figure5(measured: dict, args, log=print) -> dict:
     against BR, ΔE00 at the converted Figure 5 exposure and at the exposed gain, and the share of
     BR's light off the mirror lobe and in the first two diffraction orders.
     """
-    from .reference import reference_xyz
+    from precompute.reference import reference_xyz
 
     field, setup = measured["field"], measured["setup"]
     wi, wv, inside = slice_view_grid(args.slice_size, args.incidence_deg, args.azimuth_deg)
@@ -420,8 +421,8 @@ def patch_factor_check(sizes_px=(100, 200), slice_size: int = 48, illuminant: st
     The field is :func:`.procedural.random_field` (0.5 µm correlation, 0.05 µm RMS) at 0.1 µm
     pixels; each patch's σs is a quarter of it, as everywhere here.
     """
-    from .reference import reference_xyz
-    from .spectra import spectral_weights
+    from precompute.reference import reference_xyz
+    from precompute.spectra import spectral_weights
 
     weights = spectral_weights(illuminant)
     wi, wv, inside = normal_incidence_view_grid(slice_size)
@@ -469,7 +470,7 @@ def run_figures(args, log=print) -> dict:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of ``python -m precompute figures`` (what :func:`run_figures` reads)."""
+    """The options of ``python -m analysis figures`` (what :func:`run_figures` reads)."""
     parser.add_argument("--out", required=True, help="output folder (images, CSVs, figures.md)")
     parser.add_argument("--data-dir", default=str(default_data_dir()),
                         help="folder holding the snake skins (default: shared/data beside the repository)")

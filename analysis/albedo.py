@@ -25,10 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .coherence import band_halfwidth_bins, bin_offset, default_sigma_s_um, xi_f
-from .geometry import SKIN_F0, light_direction, shading_factor
-from .reference import REFERENCE_WINDOW_TOL, reference_xyz
-from .spectra import SpectralWeights, spectral_weights
+from precompute.coherence import band_halfwidth_bins, bin_offset, default_sigma_s_um, xi_f
+from precompute.geometry import SKIN_F0, light_direction, shading_factor
+from precompute.reference import REFERENCE_WINDOW_TOL, reference_xyz
+from precompute.spectra import SpectralWeights, spectral_weights
 
 #: Aliasing error allowed on the lobes, each wavelength weighted by its share of Y: the midpoint rule
 #: on a 2-D Gaussian of standard deviation σ errs by about 4·exp(−2π²σ²/step²).
