@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from precompute import errors
+from precompute import error_metrics
 from precompute.coherence import default_sigma_s_um
 from precompute.geometry import lookup_coordinates, normal_incidence_view_grid, slice_view_grid
 from precompute.procedural import blazed_grating, builtin_field, random_field
@@ -239,7 +239,7 @@ def make_setup(field, weights, gain: float, slice_size: int, pairs: int, seed: i
     ref_pairs = reference_xyz(field.heights_um, field.pixel_size_um, pwi, pwv, weights)
     seconds = time.perf_counter() - t0
     return Setup(field, weights, gain, wi[inside], wv[inside], inside, pwi, pwv, ref_slice, ref_pairs,
-                 errors.reference_scale(ref_slice), errors.reference_scale(ref_pairs)), seconds
+                 error_metrics.reference_scale(ref_slice), error_metrics.reference_scale(ref_pairs)), seconds
 
 
 def _slice_extras(setup: Setup, test: np.ndarray, offspec: np.ndarray) -> dict:
@@ -275,12 +275,12 @@ def born_check(field, taylor3, setup: Setup, eps: float = BORN_EPS, min_radius: 
     wi, wv = setup.pairs_wi[mask], setup.pairs_wv[mask]
 
     def br(scale: float) -> np.ndarray:
-        return errors.snapped_reference_xyz(field.heights_um * scale, field.pixel_size_um, wi, wv, taylor3.grid,
+        return error_metrics.snapped_reference_xyz(field.heights_um * scale, field.pixel_size_um, wi, wv, taylor3.grid,
                                             setup.weights)
 
     born = (br(eps) + br(-eps) - 2.0 * br(0.0)) / (2.0 * eps**2)
-    tables = errors.snapped_table_xyz(taylor3, wi, wv, 3)
-    err = errors.relative_error(tables, born, errors.reference_scale(born))
+    tables = error_metrics.snapped_table_xyz(taylor3, wi, wv, 3)
+    err = error_metrics.relative_error(tables, born, error_metrics.reference_scale(born))
     return {"born_pairs": int(mask.sum()), "born_err_p95": float(np.percentile(err, 95)),
             "born_err_max": float(err.max())}
 
@@ -389,7 +389,7 @@ def figure5(measured: dict, args, log=print) -> dict:
     t0 = time.perf_counter()
     ref = reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, setup.weights)
     log(f"figure 5: BR at {len(ref)} views in {time.perf_counter() - t0:.1f} s")
-    scale = errors.reference_scale(ref)
+    scale = error_metrics.reference_scale(ref)
     gain = project_gain(PAPER_FIG5_GAIN_RU, min(field.size_um))
     panels = {"BR": ref, "M_L2": measured["cheb"].evaluate(wi, wv, 2)}
     if measured["taylor3"] is not None:
@@ -400,10 +400,10 @@ def figure5(measured: dict, args, log=print) -> dict:
     masks.update({f"order{n}": m for n, m in order_masks(wi, wv, frequency, setup.weights.wavelengths_um).items()})
     rows = []
     for key, xyz in panels.items():
-        err = errors.relative_error(xyz, ref, scale)
-        row = {"panel": key, **errors.Summary.of(err).as_dict("err"),
-               "de2000_p95": float(np.percentile(errors.ciede2000(xyz, ref, gain), 95)),
-               "de2000_exposed_p95": float(np.percentile(errors.ciede2000(xyz, ref, 1.0 / scale), 95))}
+        err = error_metrics.relative_error(xyz, ref, scale)
+        row = {"panel": key, **error_metrics.Summary.of(err).as_dict("err"),
+               "de2000_p95": float(np.percentile(error_metrics.ciede2000(xyz, ref, gain), 95)),
+               "de2000_exposed_p95": float(np.percentile(error_metrics.ciede2000(xyz, ref, 1.0 / scale), 95))}
         row.update({f"{name}_Y_ratio": offspecular_ratio(xyz, ref, m) for name, m in masks.items()})
         rows.append(row)
     return {"rows": rows, "images": panels, "inside": inside, "gain_ru": gain, "exposed_gain_ru": 1.0 / scale,

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from precompute import errors
+from precompute import error_metrics
 from precompute.errorbound import estimate_error_by_L
 from precompute.geometry import normal_incidence_view_grid, shading_factor
 from precompute.readers import load_named_heightfield
@@ -116,9 +116,10 @@ class SnappedReferences:
         if key not in self.cache:
             s = self.setup
             f = s.field
+            snapped = error_metrics.snapped_reference_xyz
             self.cache[key] = (
-                errors.snapped_reference_xyz(f.heights_um, f.pixel_size_um, s.slice_wi, s.slice_wv, grid, s.weights),
-                errors.snapped_reference_xyz(f.heights_um, f.pixel_size_um, s.pairs_wi, s.pairs_wv, grid, s.weights),
+                snapped(f.heights_um, f.pixel_size_um, s.slice_wi, s.slice_wv, grid, s.weights),
+                snapped(f.heights_um, f.pixel_size_um, s.pairs_wi, s.pairs_wv, grid, s.weights),
             )
         return self.cache[key]
 
@@ -128,27 +129,27 @@ def measure_tables(setup: Setup, snapped: SnappedReferences, tables, L: int, ext
     """One row of metrics for L tables; returns (row, slice XYZ)."""
     s = setup
     snap_slice, snap_pairs = snapped.get(tables.grid)
-    sl = errors.table_error_split(tables, L, s.slice_wi, s.slice_wv, s.ref_slice, snap_slice, s.scale_slice)
-    pr = errors.table_error_split(tables, L, s.pairs_wi, s.pairs_wv, s.ref_pairs, snap_pairs, s.scale_pairs)
+    sl = error_metrics.table_error_split(tables, L, s.slice_wi, s.slice_wv, s.ref_slice, snap_slice, s.scale_slice)
+    pr = error_metrics.table_error_split(tables, L, s.pairs_wi, s.pairs_wv, s.ref_pairs, snap_pairs, s.scale_pairs)
     cost, kind = shader_cost(tables, L)
     row = dict(extra)
     row.update(method=tables.method, L=L, resolution=tables.grid.size, domain=tables.domain,
                bytes_float32=tables.nbytes(4, L), bytes_float16=tables.nbytes(2, L),
                shader_cost=cost, shader_cost_kind=kind)
     for name, split in (("slice", sl), ("pairs", pr)):
-        total = errors.Summary.of(split["total"])
-        w_only = errors.Summary.of(split["w"])
+        total = error_metrics.Summary.of(split["total"])
+        w_only = error_metrics.Summary.of(split["w"])
         row.update(total.as_dict(f"{name}_err"))
         row.update(w_only.as_dict(f"{name}_werr"))
         row.update({f"{name}_interp_{k}": getattr(total, k) - getattr(w_only, k) for k in ("mean", "p95", "max")})
-    de = errors.ciede2000(sl["test"], s.ref_slice, s.gain)
-    row.update(errors.Summary.of(de).as_dict("slice_de2000"))
-    de = errors.ciede2000(sl["test"], s.ref_slice, exposure_gain(s))
-    row.update(errors.Summary.of(de).as_dict("slice_de2000_exposed"))
+    de = error_metrics.ciede2000(sl["test"], s.ref_slice, s.gain)
+    row.update(error_metrics.Summary.of(de).as_dict("slice_de2000"))
+    de = error_metrics.ciede2000(sl["test"], s.ref_slice, exposure_gain(s))
+    row.update(error_metrics.Summary.of(de).as_dict("slice_de2000_exposed"))
     # The estimator's check: Y at texel centres without the factor, relative to the peak sample.
     factor = shading_factor(s.slice_wi, s.slice_wv)
     lit = factor > 0
-    test_y = errors.snapped_table_xyz(tables, s.slice_wi[lit], s.slice_wv[lit], L)[:, 1] / factor[lit]
+    test_y = error_metrics.snapped_table_xyz(tables, s.slice_wi[lit], s.slice_wv[lit], L)[:, 1] / factor[lit]
     ref_y = snap_slice[lit, 1] / factor[lit]
     peak = float((tables.meta or {}).get("peak_Y", 1.0) or 1.0)
     row["texel_Y_err_max_rel_peak"] = float(np.abs(test_y - ref_y).max() / peak) if lit.any() else 0.0
@@ -189,7 +190,7 @@ def run_measurements(args, shader_cost: ShaderCost, log=print) -> dict:
     ref_pairs = reference_xyz(field.heights_um, field.pixel_size_um, pwi, pwv, weights)
     br_time = time.perf_counter() - t0
     setup = Setup(field, weights, args.gain, wi[inside], wv[inside], inside, pwi, pwv, ref_slice, ref_pairs,
-                  errors.reference_scale(ref_slice), errors.reference_scale(ref_pairs))
+                  error_metrics.reference_scale(ref_slice), error_metrics.reference_scale(ref_pairs))
     log(f"BR: {len(ref_slice) + len(ref_pairs)} pairs in {br_time:.1f} s")
     snapped = SnappedReferences(setup)
     rows, images = [], {"reference": ref_slice}

@@ -63,7 +63,7 @@ class SceneGain:
 
 
 def _errors_by_L(tables, wi, wv, ref, scale, max_L):
-    from precompute.errors import relative_error
+    from precompute.error_metrics import relative_error
 
     out = []
     for L in range(1, max_L + 1):
@@ -90,7 +90,7 @@ def measure_scene_gain(field, wi, wv, illuminant: str = "E", full_resolution: in
     not judged only at its own samples), else at the fitting pairs.
     """
     from precompute.chebyshev import bake_chebyshev
-    from precompute.errors import reference_scale
+    from precompute.error_metrics import reference_scale
     from precompute.reference import reference_xyz
     from precompute.spectra import spectral_weights
 

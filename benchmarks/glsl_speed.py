@@ -22,7 +22,7 @@ error") uses errors computed here with the evaluator on the Sunbeam sample
 (``../shared/data/xenopeltis_unicolor_100.png``, pixel 0.1 µm, height 0.44 µm, read in
 place, never copied): the w-only error of the normal-incidence slice (the table series
 at texel centres against Method BR at the same snapped (u, v), p95 of |ΔXYZ| over the
-reference's 99.5th-percentile Y, :func:`precompute.errors.table_error_split`) on a
+reference's 99.5th-percentile Y, :func:`precompute.error_metrics.table_error_split`) on a
 coarser grid (N = 100) for speed; that error does not depend on the grid much.
 
 :func:`glsl_frame_cost` is the report's shader cost in these units (``studies/full_report.py``
@@ -160,7 +160,7 @@ def bake_speed_tables(half_count: int, cache: Path | None = None, taylor_ls=B_LS
 
 def sunbeam_errors(path: Path, half_count: int = 100, slice_size: int = 96, taylor_ls=None, log=print) -> dict:
     """w-only slice error p95 (relative to the reference's p99.5 Y) of M L = 1…4 and B L."""
-    from precompute import errors
+    from precompute import error_metrics
     from precompute.chebyshev import bake_chebyshev
     from precompute.geometry import normal_incidence_view_grid
     from precompute.readers import load_heightfield
@@ -176,19 +176,19 @@ def sunbeam_errors(path: Path, half_count: int = 100, slice_size: int = 96, tayl
     wi, wv = wi[inside], wv[inside]
     t0 = time.perf_counter()
     ref = reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, weights)
-    snapped = errors.snapped_reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, grid, weights)
-    scale = errors.reference_scale(ref)
+    snapped = error_metrics.snapped_reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, grid, weights)
+    scale = error_metrics.reference_scale(ref)
     log(f"  Sunbeam reference (Method BR) on {len(wi)} slice directions: {time.perf_counter() - t0:.1f} s")
     result = {"M": {}, "B": {}, "half_count": half_count, "slice_size": slice_size}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         m = bake_chebyshev(field, max_L=max(M_LS), grid=grid)
         for L in M_LS:
-            split = errors.table_error_split(m, L, wi, wv, ref, snapped, scale)
+            split = error_metrics.table_error_split(m, L, wi, wv, ref, snapped, scale)
             result["M"][L] = float(np.percentile(split["w"], 95))
         for L in (taylor_ls or list(range(3, 68, 2))):
             b = bake_taylor(field, L=L, grid=grid)
-            split = errors.table_error_split(b, L, wi, wv, ref, snapped, scale)
+            split = error_metrics.table_error_split(b, L, wi, wv, ref, snapped, scale)
             result["B"][L] = float(np.percentile(split["w"], 95))
             result.setdefault("digits_lost", {})[L] = float(b.meta.get("digits_lost", float("nan")))
     return result

@@ -110,7 +110,7 @@ def main(argv=None) -> int:
                                            eval_wi=ewi[pick], eval_wv=ewv[pick], w_margin=analysis.FIT_W_MARGIN,
                                            log=lambda m: print(f"  {m}", flush=True))
     addon_best = None
-    errors_module, reference = sub("precompute.errors"), sub("precompute.reference")
+    errors_module, reference = sub("precompute.error_metrics"), sub("precompute.reference")
     spectra = sub("precompute.spectra")
     ref = reference.reference_xyz(field.heights_um, field.pixel_size_um, ewi[pick], ewv[pick],
                                   spectra.spectral_weights("E"))

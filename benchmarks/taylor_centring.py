@@ -20,7 +20,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from precompute import errors  # noqa: E402
+from precompute import error_metrics  # noqa: E402
 from precompute.geometry import normal_incidence_view_grid  # noqa: E402
 from precompute.heightfield import HeightFieldWarning  # noqa: E402
 from precompute.readers import load_heightfield  # noqa: E402
@@ -55,16 +55,17 @@ def main() -> None:
     grid = TexelGrid.from_size(args.resolution)
     wi, wv, inside = normal_incidence_view_grid(64)
     wi, wv = wi[inside], wv[inside]
-    reference = errors.snapped_reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, grid,
+    reference = error_metrics.snapped_reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, grid,
                                              spectral_weights("E"))
-    scale = errors.reference_scale(reference)
+    scale = error_metrics.reference_scale(reference)
     h = np.asarray(field.heights_um)
     print(f"Sunbeam, {grid.size}² texels; max|h − mean| = {np.abs(h - h.mean()).max():.3f} µm, "
           f"max|h| = {np.abs(h).max():.3f} µm")
     print("expansion   " + "".join(f"{'L=' + str(L):>10}" for L in LS))
     for label, source in (("mean", field), ("zero", FromZero(field))):
         tables = bake_taylor_set(source, LS, grid=grid)
-        p95 = [np.percentile(errors.relative_error(errors.snapped_table_xyz(tables[L], wi, wv), reference, scale), 95)
+        p95 = [np.percentile(error_metrics.relative_error(error_metrics.snapped_table_xyz(tables[L], wi, wv), reference,
+                                                          scale), 95)
                for L in LS]
         print(f"{label:<12}" + "".join(f"{e:>10.1e}" for e in p95))
 

@@ -26,7 +26,7 @@ import math
 
 import bpy
 
-from . import colour, contract, diffraction_group, light_loop, lights, nodes, table_images, table_lookup, world_light
+from . import contract, diffraction_group, light_loop, lights, nodes, table_images, table_lookup, world_light
 
 #: Owned node names (contract.OWNED_NODES).
 GROUP_NODE = contract.OWNED_NODES["group"]
@@ -526,13 +526,3 @@ def remove_unused_groups() -> int:
 def left_out_lights(scene, material) -> int:
     """How many of the render's lights the material's group leaves out (beyond the limit)."""
     return light_layouts(scene, material)[1]
-
-
-def working_space_changed() -> bool:
-    """True when the file's working space differs from the one the XYZ → RGB group was built for."""
-    group = bpy.data.node_groups.get(diffraction_group.XYZ_GROUP)
-    row = group.nodes.get("Row 0") if group is not None else None
-    if row is None:
-        return False
-    return [round(x, 6) for x in row.inputs[1].default_value] != [round(float(x), 6)
-                                                                  for x in colour.working_matrix()[0]]

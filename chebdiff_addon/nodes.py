@@ -292,10 +292,3 @@ def image_node(b: Builder, image, vector, interpolation: str):
     """An Image Texture lookup of a table image at ``vector`` (clamp to edge)."""
     return b.node("ShaderNodeTexImage", [(0, vector)], image=image, interpolation=interpolation,
                   extension="EXTEND").outputs["Color"]
-
-
-def prepare_data_image(image) -> None:
-    """Settings every table image needs to reach a shader unchanged: data, float32, no premultiply."""
-    image.colorspace_settings.name = "Non-Color"
-    image.use_half_precision = False  # EEVEE: a 32-bit float GPU texture
-    image.alpha_mode = "CHANNEL_PACKED"

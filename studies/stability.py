@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from precompute.chebyshev import ConvergenceWarning, bake_chebyshev, reachable_w_range
+from precompute.error_metrics import texel_centre_reference_xyz
 from precompute.errorbound import estimate_error_by_L
-from precompute.errors import texel_centre_reference_xyz
 from precompute.heightfield import HeightField, HeightFieldError
 from precompute.procedural import finger_nanostructure, random_field, sinusoidal_grating
 from precompute.readers import load_heightfield

@@ -7,7 +7,7 @@ from itertools import pairwise
 import numpy as np
 import pytest
 
-from precompute import errors
+from precompute import error_metrics
 from precompute.chebyshev import (
     bake_chebyshev,
     chebyshev_nodes,
@@ -40,9 +40,9 @@ def snapped_slice_errors(tables, field, size, Ls):
     wi, wv, inside = normal_incidence_view_grid(size)
     wi, wv = wi[inside], wv[inside]
     weights = spectral_weights(tables.meta["illuminant"])
-    ref = errors.snapped_reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, tables.grid, weights)
-    scale = errors.reference_scale(ref)
-    return {L: errors.relative_error(errors.snapped_table_xyz(tables, wi, wv, L), ref, scale) for L in Ls}
+    ref = error_metrics.snapped_reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, tables.grid, weights)
+    scale = error_metrics.reference_scale(ref)
+    return {L: error_metrics.relative_error(error_metrics.snapped_table_xyz(tables, wi, wv, L), ref, scale) for L in Ls}
 
 
 @pytest.fixture(scope="module")
@@ -134,9 +134,9 @@ def test_tables_equal_reference_at_texel_centres(sunbeam):
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     d[..., 2] = np.abs(d[..., 2])
     d = d[:, (d[..., 2] > 0.3).all(axis=0)]  # away from grazing, where C·(n·ωi) magnifies everything
-    ref = errors.snapped_reference_xyz(sunbeam.heights_um, sunbeam.pixel_size_um, d[0], d[1], tables.grid,
+    ref = error_metrics.snapped_reference_xyz(sunbeam.heights_um, sunbeam.pixel_size_um, d[0], d[1], tables.grid,
                                        spectral_weights("E"))
-    got = errors.snapped_table_xyz(tables, d[0], d[1])
+    got = error_metrics.snapped_table_xyz(tables, d[0], d[1])
     assert np.abs(got - ref).max() <= 1e-6 * ref[:, 1].max()
 
 

@@ -12,7 +12,7 @@ from conftest import ROOT
 
 from analysis import cli, report
 from analysis.report_page import pareto_front
-from precompute import errors
+from precompute import error_metrics
 from precompute.chebyshev import bake_chebyshev
 from precompute.errorbound import auto_L, estimate_error_by_L
 from precompute.procedural import finger_nanostructure
@@ -35,7 +35,7 @@ def cheb(field):
 def test_estimate_bounds_measured_error_against_BR(field, cheb):
     """The estimator bounds the w-error at texel centres (BR), and is within a small factor of it."""
     ws = (-2.0, -1.6, -1.1, -0.7, -0.3, 0.0)
-    ref = errors.texel_centre_reference_xyz(field, cheb.grid, ws, spectral_weights("E"))
+    ref = error_metrics.texel_centre_reference_xyz(field, cheb.grid, ws, spectral_weights("E"))
     peak = cheb.meta["peak_Y"]
     estimates = estimate_error_by_L(cheb)
     assert len(estimates) == cheb.count
@@ -68,13 +68,13 @@ def test_auto_L_taylor_is_odd(field):
 def test_metrics_basics():
     rng = np.random.default_rng(0)
     ref = rng.uniform(0, 1, (1000, 3))
-    assert errors.relative_error(ref, ref).max() == 0
-    scale = errors.reference_scale(ref)
+    assert error_metrics.relative_error(ref, ref).max() == 0
+    scale = error_metrics.reference_scale(ref)
     assert scale == pytest.approx(np.percentile(ref[:, 1], 99.5))
-    s = errors.Summary.of(np.arange(101.0))
+    s = error_metrics.Summary.of(np.arange(101.0))
     assert (s.mean, s.p95, s.max) == (50.0, 95.0, 100.0)
-    assert np.abs(errors.ciede2000(ref * 1e-3, ref * 1e-3, 1000.0)).max() < 1e-9
-    assert errors.ciede2000(ref * 1e-3, ref * 2e-3, 500.0).mean() > 1.0
+    assert np.abs(error_metrics.ciede2000(ref * 1e-3, ref * 1e-3, 1000.0)).max() < 1e-9
+    assert error_metrics.ciede2000(ref * 1e-3, ref * 2e-3, 500.0).mean() > 1.0
     img = srgb_image(ref, 1.0)
     assert img.dtype == np.uint8 and img.shape == ref.shape
 
@@ -82,11 +82,11 @@ def test_metrics_basics():
 def test_snap_to_texels_is_exact_on_samples():
     grid = TexelGrid(20)
     g = grid.samples()
-    assert np.array_equal(errors.snap_to_texels(grid, g), g)
+    assert np.array_equal(error_metrics.snap_to_texels(grid, g), g)
     mid = 0.5 * (g[:-1] + g[1:])
-    snapped = errors.snap_to_texels(grid, mid + 1e-12)
+    snapped = error_metrics.snap_to_texels(grid, mid + 1e-12)
     assert np.all(np.isin(snapped, g))
-    assert errors.snap_to_texels(grid, np.array([5.0, -5.0])).tolist() == [2.0, -2.0]
+    assert error_metrics.snap_to_texels(grid, np.array([5.0, -5.0])).tolist() == [2.0, -2.0]
 
 
 def test_error_split_converged_tables_have_tiny_w_error(field, cheb):
@@ -96,12 +96,12 @@ def test_error_split_converged_tables_have_tiny_w_error(field, cheb):
     from precompute.reference import reference_xyz
 
     ref = reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, weights)
-    snap = errors.snapped_reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, cheb.grid, weights)
-    scale = errors.reference_scale(ref)
-    split = errors.table_error_split(cheb, 8, wi, wv, ref, snap, scale)
+    snap = error_metrics.snapped_reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, cheb.grid, weights)
+    scale = error_metrics.reference_scale(ref)
+    split = error_metrics.table_error_split(cheb, 8, wi, wv, ref, snap, scale)
     assert split["w"].max() < 2e-3
     assert split["total"].max() > 10 * split["w"].max()  # a 25² grid interpolates badly
-    coarse = errors.table_error_split(cheb, 1, wi, wv, ref, snap, scale)
+    coarse = error_metrics.table_error_split(cheb, 1, wi, wv, ref, snap, scale)
     assert np.percentile(coarse["w"], 95) > np.percentile(split["w"], 95)
 
 

@@ -7,7 +7,7 @@ import pytest
 from analysis import scene_gain as sg
 from precompute import scene_domain as sd
 from precompute.chebyshev import bake_chebyshev
-from precompute.errors import reference_scale, relative_error
+from precompute.error_metrics import reference_scale, relative_error
 from precompute.procedural import finger_nanostructure
 from precompute.reference import reference_xyz
 from precompute.spectra import spectral_weights

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from precompute import errors, heightfield as hf
+from precompute import error_metrics, heightfield as hf
 from precompute.chebyshev import bake_chebyshev
 from precompute.coherence import coherence_model
 from precompute.geometry import normal_incidence_view_grid
@@ -90,8 +90,8 @@ def test_tiled_tables_match_tiled_reference(small_field):
     assert tables.meta["tiles"]["mode"] == "ensemble" and tables.meta["tiles"]["count"] == 15
     wi, wv, inside = normal_incidence_view_grid(16)
     wi, wv = wi[inside], wv[inside]
-    ref = errors.snapped_reference_xyz(field.heights_um, DX, wi, wv, tables.grid, spectral_weights("E"), 0.6)
-    got = errors.snapped_table_xyz(tables, wi, wv)
+    ref = error_metrics.snapped_reference_xyz(field.heights_um, DX, wi, wv, tables.grid, spectral_weights("E"), 0.6)
+    got = error_metrics.snapped_table_xyz(tables, wi, wv)
     assert np.abs(got - ref).max() <= 1e-5 * ref[:, 1].max()
 
 

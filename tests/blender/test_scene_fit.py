@@ -220,7 +220,8 @@ def test_scene_tables_match_reference_and_save(empty_scene, bpy_module, fitted):
     gain over full-domain tables at equal error (analysis.scene_gain.measure_scene_gain)."""
     ext = empty_scene
     scene, grid, material, sun, camera = fitted
-    reference_scale, relative_error = _pc(ext, "errors").reference_scale, _pc(ext, "errors").relative_error
+    metrics = _pc(ext, "error_metrics")
+    reference_scale, relative_error = metrics.reference_scale, metrics.relative_error
     reference_xyz = _pc(ext, "reference").reference_xyz
     spectral_weights = _pc(ext, "spectra").spectral_weights
 
