@@ -3,7 +3,7 @@
 Each ``*_cases`` function measures one group and returns :class:`Case` records: the
 expectation in words, what was measured in words, and the measured numbers. Nothing
 here judges a case: ``tests/test_stability.py`` asserts every expectation on the numbers
-against facts that do not come from this code (MODEL.md's oracles, Method BR, the
+against facts that do not come from this code (docs/MODEL.md's oracles, Method BR, the
 grating equation, float16's range), and ``studies/full_report.py`` shows the cases as
 the report's stability section (:func:`report_lines`, :func:`write_csv`).
 
@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from precompute.chebyshev import ConvergenceWarning, bake_chebyshev, reachable_w_range
+from precompute.error_metrics import texel_centre_reference_xyz
 from precompute.errorbound import estimate_error_by_L
-from precompute.errors import texel_centre_reference_xyz
 from precompute.heightfield import HeightField, HeightFieldError
 from precompute.procedural import finger_nanostructure, random_field, sinusoidal_grating
 from precompute.readers import load_heightfield

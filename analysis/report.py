@@ -30,11 +30,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import errors
-from .errorbound import estimate_error_by_L
-from .geometry import normal_incidence_view_grid, shading_factor
-from .readers import load_named_heightfield
-from .texgrid import TexelGrid
+from precompute import error_metrics
+from precompute.errorbound import estimate_error_by_L
+from precompute.geometry import normal_incidence_view_grid, shading_factor
+from precompute.readers import load_named_heightfield
+from precompute.texgrid import TexelGrid
 
 DEFAULT_INTERP_RESOLUTIONS = (251, 501, 1001)
 DEFAULT_ALBEDO_ANGLES_DEG = (0.0, 30.0, 60.0)
@@ -116,9 +116,10 @@ class SnappedReferences:
         if key not in self.cache:
             s = self.setup
             f = s.field
+            snapped = error_metrics.snapped_reference_xyz
             self.cache[key] = (
-                errors.snapped_reference_xyz(f.heights_um, f.pixel_size_um, s.slice_wi, s.slice_wv, grid, s.weights),
-                errors.snapped_reference_xyz(f.heights_um, f.pixel_size_um, s.pairs_wi, s.pairs_wv, grid, s.weights),
+                snapped(f.heights_um, f.pixel_size_um, s.slice_wi, s.slice_wv, grid, s.weights),
+                snapped(f.heights_um, f.pixel_size_um, s.pairs_wi, s.pairs_wv, grid, s.weights),
             )
         return self.cache[key]
 
@@ -128,27 +129,27 @@ def measure_tables(setup: Setup, snapped: SnappedReferences, tables, L: int, ext
     """One row of metrics for L tables; returns (row, slice XYZ)."""
     s = setup
     snap_slice, snap_pairs = snapped.get(tables.grid)
-    sl = errors.table_error_split(tables, L, s.slice_wi, s.slice_wv, s.ref_slice, snap_slice, s.scale_slice)
-    pr = errors.table_error_split(tables, L, s.pairs_wi, s.pairs_wv, s.ref_pairs, snap_pairs, s.scale_pairs)
+    sl = error_metrics.table_error_split(tables, L, s.slice_wi, s.slice_wv, s.ref_slice, snap_slice, s.scale_slice)
+    pr = error_metrics.table_error_split(tables, L, s.pairs_wi, s.pairs_wv, s.ref_pairs, snap_pairs, s.scale_pairs)
     cost, kind = shader_cost(tables, L)
     row = dict(extra)
     row.update(method=tables.method, L=L, resolution=tables.grid.size, domain=tables.domain,
                bytes_float32=tables.nbytes(4, L), bytes_float16=tables.nbytes(2, L),
                shader_cost=cost, shader_cost_kind=kind)
     for name, split in (("slice", sl), ("pairs", pr)):
-        total = errors.Summary.of(split["total"])
-        w_only = errors.Summary.of(split["w"])
+        total = error_metrics.Summary.of(split["total"])
+        w_only = error_metrics.Summary.of(split["w"])
         row.update(total.as_dict(f"{name}_err"))
         row.update(w_only.as_dict(f"{name}_werr"))
         row.update({f"{name}_interp_{k}": getattr(total, k) - getattr(w_only, k) for k in ("mean", "p95", "max")})
-    de = errors.ciede2000(sl["test"], s.ref_slice, s.gain)
-    row.update(errors.Summary.of(de).as_dict("slice_de2000"))
-    de = errors.ciede2000(sl["test"], s.ref_slice, exposure_gain(s))
-    row.update(errors.Summary.of(de).as_dict("slice_de2000_exposed"))
+    de = error_metrics.ciede2000(sl["test"], s.ref_slice, s.gain)
+    row.update(error_metrics.Summary.of(de).as_dict("slice_de2000"))
+    de = error_metrics.ciede2000(sl["test"], s.ref_slice, exposure_gain(s))
+    row.update(error_metrics.Summary.of(de).as_dict("slice_de2000_exposed"))
     # The estimator's check: Y at texel centres without the factor, relative to the peak sample.
     factor = shading_factor(s.slice_wi, s.slice_wv)
     lit = factor > 0
-    test_y = errors.snapped_table_xyz(tables, s.slice_wi[lit], s.slice_wv[lit], L)[:, 1] / factor[lit]
+    test_y = error_metrics.snapped_table_xyz(tables, s.slice_wi[lit], s.slice_wv[lit], L)[:, 1] / factor[lit]
     ref_y = snap_slice[lit, 1] / factor[lit]
     peak = float((tables.meta or {}).get("peak_Y", 1.0) or 1.0)
     row["texel_Y_err_max_rel_peak"] = float(np.abs(test_y - ref_y).max() / peak) if lit.any() else 0.0
@@ -168,14 +169,15 @@ def taylor_L_candidates(max_L: int) -> list[int]:
 def run_measurements(args, shader_cost: ShaderCost, log=print) -> dict:
     """Everything the report shows, as plain data (rows for metrics.csv and extras).
 
-    ``args`` holds the options of ``python -m precompute report`` (``precompute.cli``);
+    ``args`` holds the options of ``python -m analysis report`` (``analysis.cli``);
     ``shader_cost`` measures the run time of each table set (:data:`ShaderCost`).
     """
+    from precompute.chebyshev import bake_chebyshev
+    from precompute.reference import reference_xyz
+    from precompute.spectra import spectral_weights
+    from precompute.taylor import bake_taylor
+
     from .albedo import directional_albedo
-    from .chebyshev import bake_chebyshev
-    from .reference import reference_xyz
-    from .spectra import spectral_weights
-    from .taylor import bake_taylor
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -188,7 +190,7 @@ def run_measurements(args, shader_cost: ShaderCost, log=print) -> dict:
     ref_pairs = reference_xyz(field.heights_um, field.pixel_size_um, pwi, pwv, weights)
     br_time = time.perf_counter() - t0
     setup = Setup(field, weights, args.gain, wi[inside], wv[inside], inside, pwi, pwv, ref_slice, ref_pairs,
-                  errors.reference_scale(ref_slice), errors.reference_scale(ref_pairs))
+                  error_metrics.reference_scale(ref_slice), error_metrics.reference_scale(ref_pairs))
     log(f"BR: {len(ref_slice) + len(ref_pairs)} pairs in {br_time:.1f} s")
     snapped = SnappedReferences(setup)
     rows, images = [], {"reference": ref_slice}
@@ -239,11 +241,11 @@ def run_measurements(args, shader_cost: ShaderCost, log=print) -> dict:
     result = {"rows": rows, "images": images, "setup": setup, "br_time_s": br_time, "cheb_main": cheb_main,
               "taylor_converged_at": converged_at, "field": field, "albedo": albedos}
     if args.scene:
-        from . import scene_domain
+        from . import scene_gain
 
         t0 = time.perf_counter()
-        sizes = tuple(sorted({s for s in scene_domain.DEFAULT_SIZES if s < args.resolution} | {args.resolution}))
-        result["scene"] = scene_domain.synthetic_scene_report(field, args.illuminant, full_resolution=args.resolution,
+        sizes = tuple(sorted({s for s in scene_gain.DEFAULT_SIZES if s < args.resolution} | {args.resolution}))
+        result["scene"] = scene_gain.synthetic_scene_report(field, args.illuminant, full_resolution=args.resolution,
                                                               sizes=sizes, max_L=args.max_L, log=log)
         log(f"scene domain study: {time.perf_counter() - t0:.1f} s")
     return result

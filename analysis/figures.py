@@ -37,13 +37,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import errors
-from .coherence import default_sigma_s_um
-from .geometry import lookup_coordinates, normal_incidence_view_grid, slice_view_grid
-from .procedural import blazed_grating, builtin_field, random_field
-from .readers import load_heightfield
+from precompute import error_metrics
+from precompute.coherence import default_sigma_s_um
+from precompute.geometry import lookup_coordinates, normal_incidence_view_grid, slice_view_grid
+from precompute.procedural import blazed_grating, builtin_field, random_field
+from precompute.readers import load_heightfield
+from precompute.texgrid import TexelGrid
+
 from .report import DEFAULT_CONVERGE_TOL, Setup, SnappedReferences, exposure_gain, measure_tables, random_pairs
-from .texgrid import TexelGrid
 
 #: The paper's patch: 65 µm × 65 µm, 4σs = 65 µm (its Section 4, "Data").
 PAPER_PATCH_UM = 65.0
@@ -125,7 +126,7 @@ def patch_factor(patch_um: float, paper_patch_um: float = PAPER_PATCH_UM) -> flo
     """How much brighter this project's relative units are than the paper's for the same surface.
 
     In relative units a mirror's peak is 1 whatever the patch, and the mirror lobe covers
-    ∫ du dv = λ²/(4π σs²) (MODEL.md §7). By Parseval every field's windowed |S|² holds that
+    ∫ du dv = λ²/(4π σs²) (docs/MODEL.md §7). By Parseval every field's windowed |S|² holds that
     same integral; a diffraction pattern spreads it over an extent set by the structure,
     not by σs, so its level in relative units scales as 1/σs². With σs = patch/4 on both
     sides the factor is (paper patch / patch)².
@@ -229,7 +230,7 @@ def _no_shader_cost(tables, L: int) -> tuple[float, str]:
 
 def make_setup(field, weights, gain: float, slice_size: int, pairs: int, seed: int) -> tuple[Setup, float]:
     """The report's :class:`~.report.Setup` at normal incidence, and the seconds BR took."""
-    from .reference import reference_xyz
+    from precompute.reference import reference_xyz
 
     wi, wv, inside = normal_incidence_view_grid(slice_size)
     pwi, pwv = random_pairs(pairs, seed)
@@ -238,7 +239,7 @@ def make_setup(field, weights, gain: float, slice_size: int, pairs: int, seed: i
     ref_pairs = reference_xyz(field.heights_um, field.pixel_size_um, pwi, pwv, weights)
     seconds = time.perf_counter() - t0
     return Setup(field, weights, gain, wi[inside], wv[inside], inside, pwi, pwv, ref_slice, ref_pairs,
-                 errors.reference_scale(ref_slice), errors.reference_scale(ref_pairs)), seconds
+                 error_metrics.reference_scale(ref_slice), error_metrics.reference_scale(ref_pairs)), seconds
 
 
 def _slice_extras(setup: Setup, test: np.ndarray, offspec: np.ndarray) -> dict:
@@ -274,21 +275,21 @@ def born_check(field, taylor3, setup: Setup, eps: float = BORN_EPS, min_radius: 
     wi, wv = setup.pairs_wi[mask], setup.pairs_wv[mask]
 
     def br(scale: float) -> np.ndarray:
-        return errors.snapped_reference_xyz(field.heights_um * scale, field.pixel_size_um, wi, wv, taylor3.grid,
+        return error_metrics.snapped_reference_xyz(field.heights_um * scale, field.pixel_size_um, wi, wv, taylor3.grid,
                                             setup.weights)
 
     born = (br(eps) + br(-eps) - 2.0 * br(0.0)) / (2.0 * eps**2)
-    tables = errors.snapped_table_xyz(taylor3, wi, wv, 3)
-    err = errors.relative_error(tables, born, errors.reference_scale(born))
+    tables = error_metrics.snapped_table_xyz(taylor3, wi, wv, 3)
+    err = error_metrics.relative_error(tables, born, error_metrics.reference_scale(born))
     return {"born_pairs": int(mask.sum()), "born_err_p95": float(np.percentile(err, 95)),
             "born_err_max": float(err.max())}
 
 
 def measure_field(spec: FigureField, field, args, log=print) -> dict:
     """Every row and slice of one field: M L = 1…max_L, B until it meets its targets, B's 2 tables."""
-    from .chebyshev import bake_chebyshev
-    from .spectra import spectral_weights
-    from .taylor import bake_taylor_set
+    from precompute.chebyshev import bake_chebyshev
+    from precompute.spectra import spectral_weights
+    from precompute.taylor import bake_taylor_set
 
     weights = spectral_weights(args.illuminant)
     gain = project_gain(spec.paper_gain_ru, min(field.size_um))
@@ -380,7 +381,7 @@ def figure5(measured: dict, args, log=print) -> dict:
     against BR, ΔE00 at the converted Figure 5 exposure and at the exposed gain, and the share of
     BR's light off the mirror lobe and in the first two diffraction orders.
     """
-    from .reference import reference_xyz
+    from precompute.reference import reference_xyz
 
     field, setup = measured["field"], measured["setup"]
     wi, wv, inside = slice_view_grid(args.slice_size, args.incidence_deg, args.azimuth_deg)
@@ -388,7 +389,7 @@ def figure5(measured: dict, args, log=print) -> dict:
     t0 = time.perf_counter()
     ref = reference_xyz(field.heights_um, field.pixel_size_um, wi, wv, setup.weights)
     log(f"figure 5: BR at {len(ref)} views in {time.perf_counter() - t0:.1f} s")
-    scale = errors.reference_scale(ref)
+    scale = error_metrics.reference_scale(ref)
     gain = project_gain(PAPER_FIG5_GAIN_RU, min(field.size_um))
     panels = {"BR": ref, "M_L2": measured["cheb"].evaluate(wi, wv, 2)}
     if measured["taylor3"] is not None:
@@ -399,10 +400,10 @@ def figure5(measured: dict, args, log=print) -> dict:
     masks.update({f"order{n}": m for n, m in order_masks(wi, wv, frequency, setup.weights.wavelengths_um).items()})
     rows = []
     for key, xyz in panels.items():
-        err = errors.relative_error(xyz, ref, scale)
-        row = {"panel": key, **errors.Summary.of(err).as_dict("err"),
-               "de2000_p95": float(np.percentile(errors.ciede2000(xyz, ref, gain), 95)),
-               "de2000_exposed_p95": float(np.percentile(errors.ciede2000(xyz, ref, 1.0 / scale), 95))}
+        err = error_metrics.relative_error(xyz, ref, scale)
+        row = {"panel": key, **error_metrics.Summary.of(err).as_dict("err"),
+               "de2000_p95": float(np.percentile(error_metrics.ciede2000(xyz, ref, gain), 95)),
+               "de2000_exposed_p95": float(np.percentile(error_metrics.ciede2000(xyz, ref, 1.0 / scale), 95))}
         row.update({f"{name}_Y_ratio": offspecular_ratio(xyz, ref, m) for name, m in masks.items()})
         rows.append(row)
     return {"rows": rows, "images": panels, "inside": inside, "gain_ru": gain, "exposed_gain_ru": 1.0 / scale,
@@ -420,8 +421,8 @@ def patch_factor_check(sizes_px=(100, 200), slice_size: int = 48, illuminant: st
     The field is :func:`.procedural.random_field` (0.5 µm correlation, 0.05 µm RMS) at 0.1 µm
     pixels; each patch's σs is a quarter of it, as everywhere here.
     """
-    from .reference import reference_xyz
-    from .spectra import spectral_weights
+    from precompute.reference import reference_xyz
+    from precompute.spectra import spectral_weights
 
     weights = spectral_weights(illuminant)
     wi, wv, inside = normal_incidence_view_grid(slice_size)
@@ -469,7 +470,7 @@ def run_figures(args, log=print) -> dict:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of ``python -m precompute figures`` (what :func:`run_figures` reads)."""
+    """The options of ``python -m analysis figures`` (what :func:`run_figures` reads)."""
     parser.add_argument("--out", required=True, help="output folder (images, CSVs, figures.md)")
     parser.add_argument("--data-dir", default=str(default_data_dir()),
                         help="folder holding the snake skins (default: shared/data beside the repository)")
