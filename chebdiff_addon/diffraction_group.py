@@ -6,7 +6,8 @@ Interface (what artists connect; documented in the README):
   +x direction, usually a UV map's tangent; unconnected: the Geometry node's tangent),
   ``Strength`` (× the physical brightness, default 1), ``Mask`` (0…1, blends the term
   off), ``Reflectance`` (F0, Fresnel reflectance at normal incidence), ``Orientation`` (rotation of the
-  nanostructure about the normal);
+  nanostructure about the normal), and the per-scale variation (:mod:`.scales`: ``Scale Size``,
+  ``Orientation Jitter``, ``Strength Variation``, ``Scale Bump``; off at 0);
 - outputs: ``Shader`` (an emission to add to the material's base layer: seen by camera and
   glossy rays, not by diffuse rays, never sampled as a light) and ``Colour`` (the same
   radiance as a colour). For compositing, the term is the render's Emission pass; the
@@ -38,7 +39,7 @@ import math
 
 import bpy
 
-from . import colour, contract, light_loop, light_samples, lights, nodes, osl_group, table_lookup, world_light
+from . import colour, contract, light_loop, light_samples, lights, nodes, osl_group, scales, table_lookup, world_light
 
 INPUTS = [
     ("Normal", "NodeSocketVector", (0.0, 0.0, 0.0),
@@ -58,14 +59,14 @@ INPUTS = [
                                                          "(0.045 for snake scales and insect wings)"}),
     ("Orientation", "NodeSocketFloat", 0.0,
      {"subtype": "ANGLE", "description": "Rotation of the nanostructure about the surface normal"}),
-]
+] + scales.INPUTS
 OUTPUTS = [("Shader", "NodeSocketShader"), ("Colour", "NodeSocketColor")]
 
 XYZ_GROUP = "chebdiff XYZ to RGB"
 GAMUT_GROUP = "chebdiff Gamut"
 GAMUT_VERSION = 2
 #: The layout of a group's inside: a group built by another layout is rebuilt.
-FORMAT_VERSION = 5
+FORMAT_VERSION = 6
 #: Scale of the shading position fed to the white noise that jitters light samples.
 JITTER_SCALE = 1.0e4
 #: With one light per sample, the share of the choice spread evenly over the lights; the rest
@@ -146,12 +147,12 @@ def gamut_group():
 
 # --------------------------------------------------------------------------- the group
 
-def _frame(b: nodes.Builder, gin):
-    """(T, B, N, P, ωv_world): the inputs' frame, rotated about N by the orientation angle."""
+def _frame(b: nodes.Builder, gin, scale: scales.Variation):
+    """(T, B, N, P, ωv_world): the inputs' frame at the shading point's scale, rotated about N by
+    the scale's orientation angle."""
     geometry = b.node("ShaderNodeNewGeometry")
-    normal_in, tangent_in, orientation = gin.outputs["Normal"], gin.outputs["Tangent"], gin.outputs["Orientation"]
-    has_normal = b.math("GREATER_THAN", b.vmath("LENGTH", normal_in), 0.0)
-    n = b.vmath("NORMALIZE", b.vselect(has_normal, normal_in, geometry.outputs["Normal"]))
+    tangent_in, orientation = gin.outputs["Tangent"], scale.orientation
+    n = b.vmath("NORMALIZE", scale.normal)
     has_tangent = b.math("GREATER_THAN", b.vmath("LENGTH", tangent_in), 0.0)
     tangent = b.vselect(has_tangent, tangent_in, geometry.outputs["Tangent"])
     t0 = b.vmath("NORMALIZE", b.vmath("SUBTRACT", tangent, b.vmath("SCALE", n, scale=b.vmath("DOT_PRODUCT", n,
@@ -172,9 +173,10 @@ def _jitter(b: nodes.Builder, position, seed: float):
 class _Term:
     """The pieces one node-path build shares: frame, view, lookups, the BRDF's draws."""
 
-    def __init__(self, b: nodes.Builder, gin, tables: dict, mode: str, pairs: int, shadows: bool):
+    def __init__(self, b: nodes.Builder, gin, scale: scales.Variation, tables: dict, mode: str, pairs: int,
+                 shadows: bool):
         self.b, self.gin, self.tables, self.mode = b, gin, tables, mode
-        self.t, self.bt, self.n, self.position, view_world = _frame(b, gin)
+        self.t, self.bt, self.n, self.position, view_world = _frame(b, gin, scale)
         self.view = b.local(view_world, self.t, self.bt, self.n)
         #: Where shadow rays start (None: no shadow rays).
         self.origin = b.vmath("MULTIPLY_ADD", self.n, (contract.SHADOW_RAY_OFFSET,) * 3,
@@ -484,18 +486,19 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     nodes.rebuild_group(group, INPUTS, OUTPUTS + ([(light_loop.OUTPUT, "NodeSocketShader")] if loop else []))
     b = nodes.Builder(group)
     gin, gout = nodes.group_io(group, b)
-    weight = b.math("MULTIPLY", gin.outputs["Strength"], gin.outputs["Mask"])
+    scale = scales.variation(b, gin)
+    weight = b.math("MULTIPLY", scale.strength, gin.outputs["Mask"])
     luminance = [float(x) for x in colour.working_luminance()]
     terms = _Terms(b, weight, luminance)
     world = tables.get("world")
     pairs = pairs_needed(light_layouts, soft_samples, world is not None)
     eevee = None
     if tables["images"] and path == "OSL":
-        for mapped in osl_group.terms(b, gin, tables, light_layouts, pairs):
+        for mapped in osl_group.terms(b, gin, scale, tables, light_layouts, pairs):
             terms.add_mapped(mapped)
     elif tables["images"]:
         to_rgb = xyz_group()
-        term = _Term(b, gin, tables, mode, pairs, traces_shadows(path, mode))
+        term = _Term(b, gin, scale, tables, mode, pairs, traces_shadows(path, mode))
         lights_data = [(obj, lights.light_nodes(b, k, obj)) for k, (obj, _) in enumerate(light_layouts)]
         choice = light_choice(term, lights_data, luminance) if one_light and len(lights_data) > 1 else None
         shaped = []

@@ -116,20 +116,20 @@ def script_node(b: nodes.Builder, name: str, inputs=(), label: str | None = None
 class _Builder:
     """What every script of one group shares: the frame, the grid, the colour conversion."""
 
-    def __init__(self, b: nodes.Builder, gin, tables: dict):
+    def __init__(self, b: nodes.Builder, gin, scale, tables: dict):
         self.b, self.gin, self.tables = b, gin, tables
         meta = self.meta = tables["meta"]
         geometry = b.node("ShaderNodeNewGeometry")
         frame = script_node(b, "chebdiff_frame", [
-            ("NormalIn", gin.outputs["Normal"]), ("TangentIn", gin.outputs["Tangent"]),
-            ("Orientation", gin.outputs["Orientation"]), ("GeometryNormal", geometry.outputs["Normal"]),
+            ("NormalIn", scale.normal), ("TangentIn", gin.outputs["Tangent"]),
+            ("Orientation", scale.orientation), ("GeometryNormal", geometry.outputs["Normal"]),
             ("GeometryTangent", geometry.outputs["Tangent"]), ("Incoming", geometry.outputs["Incoming"])])
         self.frame = [(key, frame.outputs[key]) for key in ("Tangent", "Bitangent", "Normal")]
         self.view = frame.outputs["View"]
         self.grid = [("GridHalfCount", int(meta["grid_half_count"])), ("GridExponent", float(meta["grid_exponent"])),
                      ("GridExtent", float(meta["grid_extent"]))]
         matrix = colour.working_matrix()
-        strength = b.math("MULTIPLY", gin.outputs["Strength"], gin.outputs["Mask"])
+        strength = b.math("MULTIPLY", scale.strength, gin.outputs["Mask"])
         self.colour = [(f"Row{k}", [float(x) for x in matrix[k]]) for k in range(3)] + [
             ("Luminance", [float(x) for x in colour.working_luminance()]), ("Strength", strength)]
 
@@ -191,12 +191,14 @@ def _light_inputs(obj, data: dict) -> list:
         (name.replace(" ", ""), value) for name, value in light_samples.shape_inputs(obj, data)]
 
 
-def terms(b: nodes.Builder, gin, tables: dict, light_layouts: list, pairs: int) -> list:
+def terms(b: nodes.Builder, gin, scale, tables: dict, light_layouts: list, pairs: int) -> list:
     """The RGB sockets of every light's term and the world's, each into the gamut × Strength × Mask.
 
-    ``pairs``: the BRDF draws per render sample (:func:`.diffraction_group.pairs_needed`).
+    ``scale``: the shading point's scale (:func:`.scales.variation`: its orientation, strength and
+    normal stand in for the group's); ``pairs``: the BRDF draws per render sample
+    (:func:`.diffraction_group.pairs_needed`).
     """
-    s = _Builder(b, gin, tables)
+    s = _Builder(b, gin, scale, tables)
     draws = [s.draw(j) for j in range(pairs)]
     open_sky = [1.0] * pairs
     out = []

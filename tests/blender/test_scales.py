@@ -1,0 +1,145 @@
+"""Per-scale variation of the diffraction group, in real renders.
+
+The scene of ``test_material_render`` (a large flat plane of a finger nanostructure, whose ridges
+make the term strongly anisotropic, under one sun, seen by a wide camera). With Orientation
+Jitter and Strength Variation on, each pixel must equal ``Tables.evaluate`` in the frame turned
+by Orientation + Jitter · (2r − 1) and × (1 + Variation · (2g − 1)), where (r, g) is the colour of
+the Voronoi cell of the pixel's UV, rendered by Blender's own Voronoi texture on a plain emission
+material; with the variation off, the render must be the one of the group with its cells cut out.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_material_render import (  # noqa: E402
+    L_USED,
+    ORIENTATION_DEG,
+    bake_tables,
+    build_scene,
+    camera_pose,
+    compare,
+    eevee_engine,
+    expected_pixels,
+    pixel_geometry,
+    render_pixels,
+    sun_direction,
+    to_pixels,
+)
+
+pytestmark = pytest.mark.slow
+
+SIZE = 32
+#: Scale Size in UV units: the plane's UV spans 400 m, so one scale is about 1.2 m, a few across the view.
+SCALE_SIZE = 0.003
+JITTER = 1.2
+VARIATION = 0.5
+CASES = ["cycles_nodes", "cycles_osl", "eevee"]
+
+
+@pytest.fixture(scope="module")
+def tables(extension):
+    return bake_tables(extension)
+
+
+def _scene(bpy, pkg, tables, case: str):
+    engine = eevee_engine(bpy) if case == "eevee" else "CYCLES"
+    material, _, _ = build_scene(bpy, pkg, tables, engine, osl=(case == "cycles_osl"), size=SIZE)
+    node = material.node_tree.nodes["chebdiff Diffraction"]
+    node.inputs["Scale Size"].default_value = SCALE_SIZE
+    return material, node
+
+
+def _cell_colours(bpy, material, path: Path) -> np.ndarray:
+    """(r, g, b) of the Voronoi cell (F1, 2D) of UV / Scale Size at each pixel: a render of an
+    emission material of Blender's Voronoi texture in place of ``material``."""
+    cells = bpy.data.materials.new("Cells")
+    if cells.node_tree is None:
+        cells.use_nodes = True
+    tree = cells.node_tree
+    tree.nodes.clear()
+    coordinate = tree.nodes.new("ShaderNodeTexCoord")
+    divide = tree.nodes.new("ShaderNodeVectorMath")
+    divide.operation = "DIVIDE"
+    divide.inputs[1].default_value = (SCALE_SIZE, SCALE_SIZE, 1.0)
+    voronoi = tree.nodes.new("ShaderNodeTexVoronoi")
+    voronoi.voronoi_dimensions = "2D"
+    voronoi.feature = "F1"
+    voronoi.inputs["Scale"].default_value = 1.0
+    emission = tree.nodes.new("ShaderNodeEmission")
+    output = tree.nodes.new("ShaderNodeOutputMaterial")
+    tree.links.new(coordinate.outputs["UV"], divide.inputs[0])
+    tree.links.new(divide.outputs[0], voronoi.inputs["Vector"])
+    tree.links.new(voronoi.outputs["Color"], emission.inputs["Color"])
+    tree.links.new(emission.outputs[0], output.inputs["Surface"])
+    plane = bpy.data.objects["Plane"]
+    plane.material_slots[0].material = cells
+    try:
+        return render_pixels(bpy, path)
+    finally:
+        plane.material_slots[0].material = material
+
+
+def _expected(tables, cells: np.ndarray, jitter: float = JITTER, variation: float = VARIATION) -> np.ndarray:
+    """Tables.evaluate per pixel in the frame of the pixel's scale, × its strength factor."""
+    points, _, _, hit = pixel_geometry(SIZE)
+    camera, _ = camera_pose()
+    wv_world = camera - points
+    wv_world /= np.linalg.norm(wv_world, axis=-1, keepdims=True)
+    phi = math.radians(ORIENTATION_DEG) + jitter * (2.0 * cells[..., 0] - 1.0)
+    c, s = np.cos(phi), np.sin(phi)
+    zero, one = np.zeros_like(phi), np.ones_like(phi)
+    frame = np.stack([np.stack([c, s, zero], -1), np.stack([-s, c, zero], -1), np.stack([zero, zero, one], -1)], -2)
+    wi = np.einsum("...ij,j->...i", frame, sun_direction())
+    wv = np.einsum("...ij,...j->...i", frame, wv_world)
+    xyz = tables.evaluate(wi.reshape(-1, 3), wv.reshape(-1, 3), L=L_USED, f0=0.04).reshape(wi.shape)
+    factor = 1.0 + variation * (2.0 * cells[..., 1] - 1.0)
+    return to_pixels([(xyz, (1.0, 1.0, 1.0))], hit) * factor[..., None]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_each_scale_turns_and_brightens_its_nanostructure(case, empty_scene, bpy_module, tables, tmp_path):
+    bpy = bpy_module
+    material, node = _scene(bpy, empty_scene, tables, case)
+    node.inputs["Orientation Jitter"].default_value = JITTER
+    node.inputs["Strength Variation"].default_value = VARIATION
+    pixels = render_pixels(bpy, tmp_path / f"{case}.exr")
+    cells = _cell_colours(bpy, material, tmp_path / f"{case}_cells.exr")
+    hit = pixel_geometry(SIZE)[3]
+    angles = JITTER * (2.0 * cells[hit][:, 0] - 1.0)
+    assert len(np.unique(np.round(angles, 6))) >= 4, "the view should hold several scales"
+    assert np.ptp(angles) > 0.5 * JITTER, "neighbouring scales should turn apart"
+    result = compare(pixels, _expected(tables, cells))
+    print(f"{case}: {result}")
+    assert result["peak"] > 0.05 and np.isfinite(pixels).all()
+    assert result["ok"], result
+    uniform = compare(pixels, expected_pixels(tables, size=SIZE))
+    assert not uniform["ok"], "with the jitter on, the render should differ from one orientation everywhere"
+
+
+def _cut_cells(tree) -> None:
+    """Feed the group's own Orientation, Strength and normal where the scale's are read: the
+    group as it is without the variation."""
+    gin = next(n for n in tree.nodes if n.bl_idname == "NodeGroupInput")
+    scale_normal = tree.nodes["Scale Normal"]
+    sources = {"Scale Orientation": gin.outputs["Orientation"], "Scale Strength": gin.outputs["Strength"],
+               "Scale Normal": scale_normal.inputs[2].links[0].from_socket}
+    for link in list(tree.links):
+        if link.from_node.name in sources:
+            tree.links.new(sources[link.from_node.name], link.to_socket)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_variation_off_renders_the_group_without_it(case, empty_scene, bpy_module, tables, tmp_path):
+    bpy = bpy_module
+    material, node = _scene(bpy, empty_scene, tables, case)
+    off = render_pixels(bpy, tmp_path / f"{case}_off.exr")
+    _cut_cells(node.node_tree)
+    without = render_pixels(bpy, tmp_path / f"{case}_without.exr")
+    assert off.max() > 0.05
+    assert np.abs(off - without).max() <= 1e-6, float(np.abs(off - without).max())
