@@ -43,6 +43,10 @@ NODE_SETTINGS = {
     "strength": ("Strength", float, float),
     "f0": ("Reflectance", float, float),
     "orientation_deg": ("Orientation", math.radians, math.degrees),
+    "scale_size": ("Scale Size", float, float),
+    "orientation_jitter_deg": ("Orientation Jitter", math.radians, math.degrees),
+    "strength_variation": ("Strength Variation", float, float),
+    "scale_bump": ("Scale Bump", float, float),
 }
 
 

@@ -80,6 +80,7 @@ def draw_appearance(layout, context, s, material) -> None:
     col.prop(s, "strength")
     col.prop(s, "f0")
     col.prop(s, "orientation_deg")
+    draw_scales(box, s)
     if not skin.is_skin(material) or skin.BASE_NODE in material.node_tree.nodes:  # the skin's own base
         box.prop(s, "base_color")
     obj = getattr(context, "active_object", None)
@@ -103,6 +104,16 @@ def draw_appearance(layout, context, s, material) -> None:
     box.prop(s, "soft_samples")
     if skin.render_path(scene)[0] != "OSL":
         box.prop(s, "light_sampling")
+
+
+def draw_scales(layout, s) -> None:
+    """The per-scale variation: each scale's own orientation, brightness and dome."""
+    col = layout.column(align=True)
+    col.label(text="Scales", icon='MESH_GRID')
+    col.prop(s, "scale_size")
+    col.prop(s, "orientation_jitter_deg")
+    col.prop(s, "strength_variation")
+    col.prop(s, "scale_bump")
 
 
 def shadow_note(scene) -> str:

@@ -4,9 +4,10 @@
 nanostructure, the method, table counts and resolution, the light spectrum), what the
 material's nodes read (strength, F0, orientation, pigment, UV map, quality L, soft-light
 samples) and the outcome of the last bake. ``scene.chebdiff`` holds the viewport preview
-switch. Strength, Reflectance and Orientation are the group node's own input values
-(:data:`.material.NODE_SETTINGS`): the panel shows what is typed on the node and a rebake
-keeps it. Changing the UV map updates the owned tangent node (:func:`.material.update_values`),
+switch. Strength, Reflectance, Orientation and the per-scale variation (Scale Size, Orientation
+Jitter, Strength Variation, Scale Bump) are the group node's own input values
+(:data:`.material.NODE_SETTINGS`): the panel shows what is typed on the node and a rebake keeps it.
+Changing the UV map updates the owned tangent node (:func:`.material.update_values`),
 changing a setting that shapes the nodes (L, soft-light samples) rebuilds the inside of its
 diffraction group (:func:`.material.refresh`); editing a setting never raises.
 
@@ -270,6 +271,29 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
         "orientation_deg", name="Orientation",
         description="Rotation of the nanostructure about the surface normal, in degrees",
         default=0.0, soft_min=-180.0, soft_max=180.0,
+    )
+    scale_size: _node_setting(
+        "scale_size", name="Scale Size",
+        description="Size of one scale in the UV map's units (1: the whole map): the cells the variations below "
+                    "pick their random values in",
+        default=0.02, min=1e-5, max=1.0, precision=4, step=0.1,
+    )
+    orientation_jitter_deg: _node_setting(
+        "orientation_jitter_deg", name="Orientation Jitter",
+        description="Each scale's nanostructure turns by a random angle within ± this many degrees about the "
+                    "normal (0: every scale follows Orientation)",
+        default=0.0, min=0.0, max=180.0,
+    )
+    strength_variation: _node_setting(
+        "strength_variation", name="Strength Variation",
+        description="Each scale's brightness is Strength × a random factor within 1 ± this (0: all scales alike)",
+        default=0.0, min=0.0, max=1.0, subtype='FACTOR',
+    )
+    scale_bump: _node_setting(
+        "scale_bump", name="Scale Bump",
+        description="How much each scale's dome tilts the diffraction's normal toward its rim (0: flat; the "
+                    "base's own normal is not changed)",
+        default=0.0, min=0.0, max=1.0, subtype='FACTOR',
     )
     base_color: FloatVectorProperty(
         name="Base Color",

@@ -40,6 +40,10 @@ SCALE_SIZE = 0.003
 JITTER = 1.2
 VARIATION = 0.5
 CASES = ["cycles_nodes", "cycles_osl", "eevee"]
+#: Tolerance of the comparison per case (share of the pixel's brightest channel): EEVEE's film holds
+#: half floats, so the cells' colours it renders are off by up to 2.4e-4, which turns a scale by up
+#: to 6e-4 rad, enough to move a pixel on a ridge's narrow diffraction order by 2 %.
+TOLERANCE = {"cycles_nodes": 0.02, "cycles_osl": 0.02, "eevee": 0.04}
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +118,7 @@ def test_each_scale_turns_and_brightens_its_nanostructure(case, empty_scene, bpy
     angles = JITTER * (2.0 * cells[hit][:, 0] - 1.0)
     assert len(np.unique(np.round(angles, 6))) >= 4, "the view should hold several scales"
     assert np.ptp(angles) > 0.5 * JITTER, "neighbouring scales should turn apart"
-    result = compare(pixels, _expected(tables, cells))
+    result = compare(pixels, _expected(tables, cells), TOLERANCE[case])
     print(f"{case}: {result}")
     assert result["peak"] > 0.05 and np.isfinite(pixels).all()
     assert result["ok"], result
@@ -143,3 +147,23 @@ def test_variation_off_renders_the_group_without_it(case, empty_scene, bpy_modul
     without = render_pixels(bpy, tmp_path / f"{case}_without.exr")
     assert off.max() > 0.05
     assert np.abs(off - without).max() <= 1e-6, float(np.abs(off - without).max())
+
+
+def test_panel_settings_are_the_node_values(empty_scene, bpy_module, tables):
+    """The panel's scale settings read and write the group node's inputs (angles in degrees on the
+    panel, radians on the node); a value typed on the node survives a rebuild; each socket has a tooltip."""
+    bpy = bpy_module
+    material, node = _scene(bpy, empty_scene, tables, "cycles_nodes")
+    s = material.chebdiff
+    s.orientation_jitter_deg = 30.0
+    assert node.inputs["Orientation Jitter"].default_value == pytest.approx(math.radians(30.0))
+    node.inputs["Strength Variation"].default_value = 0.25
+    node.inputs["Scale Bump"].default_value = 0.1
+    assert s.strength_variation == pytest.approx(0.25) and s.scale_size == pytest.approx(SCALE_SIZE)
+    assert empty_scene.chebdiff_addon.material.refresh(material, bpy.context.scene, force=True)
+    assert node.inputs["Strength Variation"].default_value == pytest.approx(0.25)
+    assert node.inputs["Scale Bump"].default_value == pytest.approx(0.1)
+    assert s.orientation_jitter_deg == pytest.approx(30.0)
+    sockets = {item.name: item for item in node.node_tree.interface.items_tree if item.item_type == "SOCKET"}
+    for name in ("Scale Size", "Orientation Jitter", "Strength Variation", "Scale Bump"):
+        assert sockets[name].description, name
