@@ -6,8 +6,8 @@ cell's random colour (r, g) ∈ [0, 1)² gives
 
 - its orientation: Orientation + Orientation Jitter · (2r − 1) (radians, uniform within ± the jitter),
 - its strength: Strength · (1 + Strength Variation · (2g − 1)) (the mean kept),
-- its normal: the group's normal tilted by a Bump node on a dome over the cell
-  (−Scale Size · d², d the distance to the cell's centre in cells), mixed in by ``Scale Bump``.
+- its normal: the group's normal tilted toward the cell's rim as on a dome over the cell, by
+  ``Scale Bump`` × the distance from the cell's centre (in cells).
 
 With Orientation Jitter, Strength Variation and Scale Bump at 0 the three are the group's own
 values bit for bit (x + 0·a, x · (1 + 0·a), a select of 0), and the cells feed nothing else, so the
@@ -53,16 +53,16 @@ class Variation:
 def variation(b: nodes.Builder, gin) -> Variation:
     """The scale's orientation, strength and normal from the group's inputs (``gin``: Group Input)."""
     inputs = gin.outputs
-    cells = b.node("ShaderNodeTexVoronoi", [
-        ("Vector", b.vmath("DIVIDE", b.node("ShaderNodeTexCoord").outputs["UV"],
-                           b.combine(inputs["Scale Size"], inputs["Scale Size"], 1.0))), ("Scale", 1.0)],
-        voronoi_dimensions="2D", feature="F1", name="Scale Cells")
+    in_cells = b.vmath("DIVIDE", b.node("ShaderNodeTexCoord").outputs["UV"],
+                       b.combine(inputs["Scale Size"], inputs["Scale Size"], 1.0))
+    cells = b.node("ShaderNodeTexVoronoi", [("Vector", in_cells), ("Scale", 1.0)], voronoi_dimensions="2D",
+                   feature="F1", name="Scale Cells")
     r, g, _ = b.separate(cells.outputs["Color"])
     orientation = b.math("ADD", inputs["Orientation"],
                          b.math("MULTIPLY", inputs["Orientation Jitter"], _symmetric(b, r)))
     factor = b.math("ADD", 1.0, b.math("MULTIPLY", inputs["Strength Variation"], _symmetric(b, g)))
     strength = b.math("MULTIPLY", inputs["Strength"], factor)
-    normal = _normal(b, inputs, cells.outputs["Distance"])
+    normal = _normal(b, inputs, b.vmath("SUBTRACT", in_cells, cells.outputs["Position"]))
     orientation.node.name, strength.node.name, normal.node.name = ORIENTATION_NODE, STRENGTH_NODE, NORMAL_NODE
     return Variation(orientation, strength, normal)
 
@@ -72,13 +72,21 @@ def _symmetric(b: nodes.Builder, unit):
     return b.math("SUBTRACT", b.math("MULTIPLY", unit, 2.0), 1.0)
 
 
-def _normal(b: nodes.Builder, inputs, distance):
+def _normal(b: nodes.Builder, inputs, offset):
     """The group's Normal (the shading normal when unlinked), tilted by the scale's dome where
-    Scale Bump is above 0."""
-    normal_in = inputs["Normal"]
+    Scale Bump is above 0: N + bump · (dx T + dy B), (dx, dy) the point's ``offset`` from the cell's
+    centre in cells and (T, B) the group's tangent frame, the slope of a paraboloid over the cell
+    whatever the scale's size on the object."""
+    geometry = b.node("ShaderNodeNewGeometry")
+    normal_in, tangent_in = inputs["Normal"], inputs["Tangent"]
     has_normal = b.math("GREATER_THAN", b.vmath("LENGTH", normal_in), 0.0)
-    normal = b.vselect(has_normal, normal_in, b.node("ShaderNodeNewGeometry").outputs["Normal"])
-    dome = b.math("MULTIPLY", b.math("MULTIPLY", distance, distance), b.math("MULTIPLY", inputs["Scale Size"], -1.0))
-    bumped = b.node("ShaderNodeBump", [("Strength", inputs["Scale Bump"]), ("Height", dome),
-                                       ("Normal", normal)]).outputs["Normal"]
-    return b.vselect(b.math("GREATER_THAN", inputs["Scale Bump"], 0.0), bumped, normal)
+    normal = b.vselect(has_normal, normal_in, geometry.outputs["Normal"])
+    n = b.vmath("NORMALIZE", normal)
+    has_tangent = b.math("GREATER_THAN", b.vmath("LENGTH", tangent_in), 0.0)
+    tangent = b.vselect(has_tangent, tangent_in, geometry.outputs["Tangent"])
+    t = b.vmath("NORMALIZE", b.vmath("SUBTRACT", tangent, b.vmath("SCALE", n, scale=b.vmath("DOT_PRODUCT", n,
+                                                                                              tangent))))
+    dx, dy, _ = b.separate(offset)
+    slope = b.vmath("ADD", b.vmath("SCALE", t, scale=dx), b.vmath("SCALE", b.vmath("CROSS_PRODUCT", n, t), scale=dy))
+    domed = b.vmath("ADD", n, b.vmath("SCALE", slope, scale=inputs["Scale Bump"]))
+    return b.vselect(b.math("GREATER_THAN", inputs["Scale Bump"], 0.0), domed, normal)

@@ -149,6 +149,19 @@ def test_variation_off_renders_the_group_without_it(case, empty_scene, bpy_modul
     assert np.abs(off - without).max() <= 1e-6, float(np.abs(off - without).max())
 
 
+@pytest.mark.parametrize("case", ["cycles_nodes", "cycles_osl"])
+def test_scale_bump_tilts_the_term(case, empty_scene, bpy_module, tables, tmp_path):
+    """A scale's dome moves the highlight: the term changes across the view, and stays finite."""
+    bpy = bpy_module
+    _, node = _scene(bpy, empty_scene, tables, case)
+    flat = render_pixels(bpy, tmp_path / f"{case}_flat.exr")
+    node.inputs["Scale Bump"].default_value = 0.5
+    domed = render_pixels(bpy, tmp_path / f"{case}_domed.exr")
+    assert np.isfinite(domed).all()
+    changed = np.abs(domed - flat).max(axis=-1) > 0.05 * flat.max()
+    assert changed.mean() > 0.1, float(changed.mean())
+
+
 def test_panel_settings_are_the_node_values(empty_scene, bpy_module, tables):
     """The panel's scale settings read and write the group node's inputs (angles in degrees on the
     panel, radians on the node); a value typed on the node survives a rebuild; each socket has a tooltip."""
