@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--blend", default=str(ROOT / "demo.blend"))
     parser.add_argument("--out", default=str(ROOT / "docs" / "images" / "demo_scales.png"))
-    parser.add_argument("--frame", type=int, default=16)
+    parser.add_argument("--frame", type=int, default=1)
     parser.add_argument("--samples", type=int, default=16)
     parser.add_argument("--keep-off", action="store_true", help="also keep the render with the scales off")
     args = parser.parse_args(argv)
