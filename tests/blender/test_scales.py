@@ -5,7 +5,9 @@ make the term strongly anisotropic, under one sun, seen by a wide camera). With 
 Jitter and Strength Variation on, each pixel must equal ``Tables.evaluate`` in the frame turned
 by Orientation + Jitter · (2r − 1) and × (1 + Variation · (2g − 1)), where (r, g) is the colour of
 the Voronoi cell of the pixel's UV, rendered by Blender's own Voronoi texture on a plain emission
-material; with the variation off, the render must be the one of the group with its cells cut out.
+material. With Scale Bump on, each pixel must equal it in the frame of its scale's dome, from the
+cell's centre Blender's Voronoi gives. With the variation off, the render must be the one of the
+group with its cells cut out.
 """
 from __future__ import annotations
 
@@ -59,9 +61,10 @@ def _scene(bpy, pkg, tables, case: str):
     return material, node
 
 
-def _cell_colours(bpy, material, path: Path) -> np.ndarray:
-    """(r, g, b) of the Voronoi cell (F1, 2D) of UV / Scale Size at each pixel: a render of an
-    emission material of Blender's Voronoi texture in place of ``material``."""
+def _cell_colours(bpy, material, path: Path, socket: str = "Color") -> np.ndarray:
+    """The Voronoi texture's (F1, 2D, of UV / Scale Size) output ``socket`` at each pixel (the cell's (r, g, b),
+    or its centre's Position in cells): a render of an emission material of Blender's Voronoi texture
+    in place of ``material``."""
     cells = bpy.data.materials.new("Cells")
     if cells.node_tree is None:
         cells.use_nodes = True
@@ -79,7 +82,7 @@ def _cell_colours(bpy, material, path: Path) -> np.ndarray:
     output = tree.nodes.new("ShaderNodeOutputMaterial")
     tree.links.new(coordinate.outputs["UV"], divide.inputs[0])
     tree.links.new(divide.outputs[0], voronoi.inputs["Vector"])
-    tree.links.new(voronoi.outputs["Color"], emission.inputs["Color"])
+    tree.links.new(voronoi.outputs[socket], emission.inputs["Color"])
     tree.links.new(emission.outputs[0], output.inputs["Surface"])
     plane = bpy.data.objects["Plane"]
     plane.material_slots[0].material = cells
@@ -149,17 +152,44 @@ def test_variation_off_renders_the_group_without_it(case, empty_scene, bpy_modul
     assert np.abs(off - without).max() <= 1e-6, float(np.abs(off - without).max())
 
 
+def _expected_domed(tables, centres: np.ndarray, bump: float) -> np.ndarray:
+    """Tables.evaluate per pixel in the frame of its scale's dome: N = normalize(z + bump (dx, dy, 0)),
+    (dx, dy) the pixel's offset from its cell's centre in cells, T the UV's +x made perpendicular
+    to N and turned by Orientation about it."""
+    points, _, _, hit = pixel_geometry(SIZE)
+    camera, _ = camera_pose()
+    uv = (points[..., :2] + 200.0) / 400.0  # the plane's UV map: 400 m per unit
+    offset = uv / SCALE_SIZE - centres[..., :2]
+    n = np.concatenate([bump * offset, np.ones(offset.shape[:-1] + (1,))], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    t0 = np.array([1.0, 0.0, 0.0]) - n * n[..., :1]
+    t0 /= np.linalg.norm(t0, axis=-1, keepdims=True)
+    b0 = np.cross(n, t0)
+    phi = math.radians(ORIENTATION_DEG)
+    t, b = math.cos(phi) * t0 + math.sin(phi) * b0, math.cos(phi) * b0 - math.sin(phi) * t0
+    frame = np.stack([t, b, n], axis=-2)
+    wv_world = camera - points
+    wv_world /= np.linalg.norm(wv_world, axis=-1, keepdims=True)
+    wi = np.einsum("...ij,j->...i", frame, sun_direction())
+    wv = np.einsum("...ij,...j->...i", frame, wv_world)
+    xyz = tables.evaluate(wi.reshape(-1, 3), wv.reshape(-1, 3), L=L_USED, f0=0.04).reshape(wi.shape)
+    return to_pixels([(xyz, (1.0, 1.0, 1.0))], hit)
+
+
 @pytest.mark.parametrize("case", ["cycles_nodes", "cycles_osl"])
-def test_scale_bump_tilts_the_term(case, empty_scene, bpy_module, tables, tmp_path):
-    """A scale's dome moves the highlight: the term changes across the view, and stays finite."""
+def test_scale_bump_domes_each_scale(case, empty_scene, bpy_module, tables, tmp_path):
+    """Each scale's dome tilts the normal by Scale Bump × the offset from the cell's centre (the
+    centre from Blender's Voronoi texture, rendered); the term follows that normal."""
     bpy = bpy_module
-    _, node = _scene(bpy, empty_scene, tables, case)
-    flat = render_pixels(bpy, tmp_path / f"{case}_flat.exr")
-    node.inputs["Scale Bump"].default_value = 0.5
-    domed = render_pixels(bpy, tmp_path / f"{case}_domed.exr")
-    assert np.isfinite(domed).all()
-    changed = np.abs(domed - flat).max(axis=-1) > 0.05 * flat.max()
-    assert changed.mean() > 0.1, float(changed.mean())
+    material, node = _scene(bpy, empty_scene, tables, case)
+    node.inputs["Scale Bump"].default_value = 0.3
+    pixels = render_pixels(bpy, tmp_path / f"{case}_domed.exr")
+    centres = _cell_colours(bpy, material, tmp_path / f"{case}_centres.exr", "Position")
+    result = compare(pixels, _expected_domed(tables, centres, 0.3))
+    print(f"{case}: {result}")
+    assert result["peak"] > 0.05 and np.isfinite(pixels).all()
+    assert result["ok"], result
+    assert not compare(pixels, expected_pixels(tables, size=SIZE))["ok"], "the domes should move the term"
 
 
 def test_panel_settings_are_the_node_values(empty_scene, bpy_module, tables):
