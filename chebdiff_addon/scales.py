@@ -11,8 +11,8 @@ cell's random colour (r, g) ∈ [0, 1)² gives
 
 With Orientation Jitter, Strength Variation and Scale Bump at 0 the three are the group's own
 values bit for bit (x + 0·a, x · (1 + 0·a), a select of 0), and the cells feed nothing else, so the
-term is the one without them. Cycles folds a multiplication by a constant 0 away, which removes
-the Voronoi from the compiled shader then.
+term is the one without them; Cycles folds multiplications by a constant 0 away, and the cells
+then cost nothing measurable.
 """
 from __future__ import annotations
 
