@@ -16,6 +16,7 @@ then cost nothing measurable.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from . import nodes
@@ -26,7 +27,7 @@ INPUTS = [
      {"min_value": 1e-5, "max_value": 1.0,
       "description": "Size of one scale in the UV map's units (1: the whole map), for the variations below"}),
     ("Orientation Jitter", "NodeSocketFloat", 0.0,
-     {"subtype": "ANGLE", "min_value": 0.0, "max_value": 3.14159265,
+     {"subtype": "ANGLE", "min_value": 0.0, "max_value": math.pi,
       "description": "Each scale's nanostructure turns by a random angle within ± this about the normal "
                      "(0: every scale follows Orientation)"}),
     ("Strength Variation", "NodeSocketFloat", 0.0,
