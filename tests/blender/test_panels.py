@@ -113,7 +113,8 @@ def test_panel_before_and_after_bake_and_fit(empty_scene, bpy_module):
     assert "float32" in _texts(advanced) and "float16" in _texts(advanced)
     assert ("operator", "chebdiff.check_coverage") not in advanced  # all-angle tables: nothing to check
     scene.render.engine = 'CYCLES'
-    assert "Not shadowed here" in _texts(_draw(bpy, ext, material))  # Cycles without OSL
+    raycast = ext.chebdiff_addon.diffraction_group.has_raycast()  # Cycles 5.2+ shadows through Raycast nodes
+    assert ("Not shadowed here" in _texts(_draw(bpy, ext, material))) != raycast  # Cycles without OSL
     scene.cycles.shading_system = True
     assert "Not shadowed here" not in _texts(_draw(bpy, ext, material))
 
