@@ -19,6 +19,8 @@ Tables.series fed the float32 (u, v, w).
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from glsl_harness import ViewportRenderer
@@ -42,7 +44,10 @@ def ctx():
     try:
         context = create_context()
     except Exception as exc:  # no EGL / no OpenGL 3.3 on this machine
-        pytest.skip(f"no standalone OpenGL context through EGL: {type(exc).__name__}: {exc}")
+        message = f"no standalone OpenGL context through EGL: {type(exc).__name__}: {exc}"
+        if os.environ.get("CI"):  # CI installs Mesa (scripts/setup.sh): the GLSL path must be tested there
+            pytest.fail(message)
+        pytest.skip(message)
     yield context
     context.release()
 
