@@ -5,6 +5,9 @@
 #   scripts/test_blender.sh 5.2             bpy 5.2.x in .venv-bpy52
 #   scripts/test_blender.sh 4.2 -k bake     the 4.2 LTS floor, extra pytest arguments passed through
 #   scripts/test_blender.sh 5.3             the main .venv's Blender
+#
+# On a series other than the main one (make test's other versions) the slow render tests run only
+# where they test what differs between versions (marker every_version); CHEBDIFF_ALL_TESTS=1 runs all.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -14,4 +17,8 @@ bash scripts/setup.sh "$series"
 venv=.venv-bpy${series/./}
 [ -x "$venv/bin/python" ] || venv=.venv
 echo "test_blender: $("$venv/bin/python" -c 'import bpy; print("Blender", bpy.app.version_string)' 2>/dev/null | tail -1)"
-MESA_SHADER_CACHE_DISABLE=true exec "$venv/bin/python" -m pytest -q tests/blender "$@"
+selection=()
+if [ "$venv" != .venv ] && [ -z "${CHEBDIFF_ALL_TESTS:-}" ]; then
+    selection=(-m "not slow or every_version")
+fi
+MESA_SHADER_CACHE_DISABLE=true exec "$venv/bin/python" -m pytest -q tests/blender "${selection[@]}" "$@"

@@ -16,6 +16,8 @@ if str(ROOT) not in sys.path:
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "slow: long-running test (bakes at full resolution, renders)")
+    config.addinivalue_line("markers", "every_version: a slow test of what differs between Blender versions (render "
+                                       "paths, shadows, the world, saved files): run on every tested Blender")
 
 
 @pytest.fixture(scope="session")

@@ -163,6 +163,7 @@ POINT_LIKE = {
 }
 
 
+@pytest.mark.every_version
 @pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
 @pytest.mark.parametrize("case", sorted(POINT_LIKE))
 def test_point_like_lights_match_the_specification(case, osl, empty_scene, bpy_module, tables, tmp_path):
@@ -416,6 +417,7 @@ def test_world_lights_the_skin(world, osl, empty_scene, bpy_module, tables, tmp_
         assert error <= 0.05
 
 
+@pytest.mark.every_version
 def test_a_world_changed_after_the_bake_reaches_the_skin(empty_scene, bpy_module, tables, tmp_path):
     """In a background session, without a rebake: the world's strength (from 0), colour and image
     (another image, and new pixels in the same one), and its mapping's rotation reach the skin's world
@@ -426,7 +428,7 @@ def test_a_world_changed_after_the_bake_reaches_the_skin(empty_scene, bpy_module
     scene = bpy.context.scene
     material.chebdiff.soft_samples = 2
     silence_base(material)
-    scene.cycles.samples = 512
+    scene.cycles.samples = 256
     background = scene.world.node_tree.nodes["Background"]
     background.inputs["Color"].default_value = (1.0, 0.5, 0.25, 1.0)
     background.inputs["Strength"].default_value = 0.0
@@ -529,6 +531,7 @@ def _shadow_renders(bpy, pkg, tables, tmp_path, kind: str, osl: bool, size: int)
     return material, lit_skin, shadowed_skin, diffuse, hit
 
 
+@pytest.mark.every_version
 @pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
 @pytest.mark.parametrize("kind", ["SUN", "AREA"])
 def test_shadows_where_a_principled_surface_is_shadowed(kind, osl, empty_scene, bpy_module, tables, tmp_path):
@@ -558,6 +561,7 @@ def test_shadows_where_a_principled_surface_is_shadowed(kind, osl, empty_scene, 
         assert np.allclose(shadowed_skin[lit], lit_skin[lit], rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.every_version
 def test_cycles_without_raycast_builds_no_shadow_rays(empty_scene, bpy_module, tables):
     """The node path casts shadow rays exactly where Blender has the Raycast node, and never for EEVEE."""
     bpy = bpy_module
@@ -623,6 +627,7 @@ def show_pass(bpy, name: str) -> None:
     tree.links.new(layers.outputs[name if name in layers.outputs else PASS_NAMES_BEFORE_5[name]], output.inputs[0])
 
 
+@pytest.mark.every_version
 @pytest.mark.parametrize("engine", ["cycles", "eevee"])
 def test_the_emission_pass_is_the_term(engine, empty_scene, bpy_module, tables, tmp_path):
     """The render's Emission pass holds the diffraction term alone, for compositing: the whole

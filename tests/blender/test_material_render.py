@@ -304,6 +304,7 @@ def tables(extension):
     return bake_tables(extension)
 
 
+@pytest.mark.every_version
 @pytest.mark.parametrize("case", ["cycles_osl", "cycles_nodes", "eevee"])
 def test_render_matches_specification(case, empty_scene, bpy_module, tables, tmp_path):
     bpy = bpy_module
@@ -458,6 +459,7 @@ def test_method_and_domain_variants(variant, osl, empty_scene, bpy_module, varia
     assert result["ok"], result
 
 
+@pytest.mark.every_version
 def test_switching_engine_rebuilds_the_right_path(empty_scene, bpy_module, tables):
     """Cycles SVM → OSL → EEVEE, and a retyped light: the handler rebuilds the group's inside."""
     bpy = bpy_module

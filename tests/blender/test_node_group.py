@@ -290,6 +290,7 @@ def test_rotated_uv_islands_are_warned_about(empty_scene, bpy_module):
     assert "rotated" in uv_check.warning(sphere)
 
 
+@pytest.mark.every_version
 @pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
 def test_a_flat_skin_reflects_a_near_sphere_light_like_a_fresnel_mirror(osl, empty_scene, bpy_module, tmp_path):
     """A sphere light of radius r whose centre is 1.5 r above the plane, in the mirror direction: the

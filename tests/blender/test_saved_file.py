@@ -22,7 +22,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_material_render import bake_tables, build_scene, eevee_engine, read_exr, render_pixels  # noqa: E402
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.every_version]
 
 CHILD = r"""
 import json, sys
