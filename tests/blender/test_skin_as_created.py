@@ -113,7 +113,8 @@ def test_a_new_skin_reflects_the_specular_once(light, path, empty_scene, bpy_mod
     """A flat-field skin as created (no edits) within 5 % of a smooth dielectric of the same Schlick
     Fresnel and the skin's pigment, over the plane; its base has no specular of its own. The
     references are Cycles renders (EEVEE's own lights end at an influence radius, which leaves
-    the far plane darker than this light makes it)."""
+    the far plane darker than this light makes it), except in EEVEE 5.3+, whose light loop lights
+    the term as EEVEE lights its own materials: there the references are EEVEE's."""
     bpy = bpy_module
     pkg = empty_scene
     size = 16 if light == "area" else 8
@@ -127,7 +128,8 @@ def test_a_new_skin_reflects_the_specular_once(light, path, empty_scene, bpy_mod
     scene.cycles.samples = 64 if light == "area" else 1024
     pkg.chebdiff_addon.material_sync.sync_scene(scene)
     skin = render_pixels(bpy, tmp_path / "skin.exr")
-    use_engine(scene, "NODES")
+    if not (path == "EEVEE" and pkg.chebdiff_addon.light_loop.available()):
+        use_engine(scene, "NODES")  # EEVEE before 5.3: the term is lit by the add-on, as Cycles lights it
     plane = bpy.data.objects["Plane"]
     plane.data.materials[0] = dielectric(bpy, tuple(material.chebdiff.base_color))
     reference = render_pixels(bpy, tmp_path / "dielectric.exr")
