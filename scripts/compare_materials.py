@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,18 +42,6 @@ def principled(name: str, base_color, thin_film: bool):
     return material
 
 
-def render(scene, frame: int, samples: int, path: Path) -> float:
-    import bpy
-
-    scene.frame_set(frame)
-    scene.cycles.samples = samples
-    scene.render.filepath = str(path)
-    scene.render.image_settings.file_format = "PNG"
-    start = time.perf_counter()
-    bpy.ops.render.render(write_still=True, scene=scene.name)
-    return time.perf_counter() - start
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default=str(ROOT / "docs" / "images"))
@@ -64,6 +51,7 @@ def main(argv=None) -> int:
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     import make_demo_blend
+    from demo import render
 
     make_demo_blend.build_demo(out=Path(tempfile.mkdtemp(prefix="chebdiff-compare-")) / "demo.blend")
     import bpy
@@ -77,7 +65,7 @@ def main(argv=None) -> int:
     for name, material in variants:
         snake.data.materials[0] = material
         path = out / f"demo_{name}.png"
-        seconds = render(scene, args.frame, args.samples, path)
+        seconds = render(scene, args.frame, path, args.samples)
         print(f"compare_materials: {path} ({seconds:.1f} s)", flush=True)
     return 0
 

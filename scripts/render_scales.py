@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,16 +22,6 @@ SCALES = {"Scale Size": 0.01, "Orientation Jitter": 1.0, "Strength Variation": 0
 ZOOM = 3.0
 
 
-def render(scene, path: Path) -> float:
-    import bpy
-
-    scene.render.filepath = str(path)
-    scene.render.image_settings.file_format = "PNG"
-    start = time.perf_counter()
-    bpy.ops.render.render(write_still=True, scene=scene.name)
-    return time.perf_counter() - start
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--blend", default=str(ROOT / "demo.blend"))
@@ -42,6 +31,7 @@ def main(argv=None) -> int:
     parser.add_argument("--keep-off", action="store_true", help="also keep the render with the scales off")
     args = parser.parse_args(argv)
     import make_demo_blend
+    from demo import render
 
     pkg = make_demo_blend.load_package()
     import bpy
@@ -50,17 +40,15 @@ def main(argv=None) -> int:
     scene = bpy.data.scenes["Snake"]
     skin = bpy.data.objects["Snake"].data.materials[0]
     make_demo_blend.submodule(pkg, "chebdiff_addon.material").refresh(skin, scene)
-    scene.frame_set(args.frame)
-    scene.cycles.samples = args.samples
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 160, 120, 100
     out = Path(args.out).resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
     scene.camera.data.lens *= ZOOM
-    off = render(scene, out.with_name(out.stem + "_off.png")) if args.keep_off else render(scene, out)
+    off = render(scene, args.frame, out.with_name(out.stem + "_off.png") if args.keep_off else out, args.samples)
     node = skin.node_tree.nodes["chebdiff Diffraction"]
     for name, value in SCALES.items():
         node.inputs[name].default_value = value
-    on = render(scene, out)
+    on = render(scene, args.frame, out, args.samples)
     print(f"render_scales: {out} (scales off {off:.1f} s, on {on:.1f} s)", flush=True)
     return 0
 
