@@ -105,6 +105,19 @@ def camera_pose(theta_deg: float = SUN_THETA_DEG, distance: float = 4.0):
     return location, rotation
 
 
+def uv_plane(bpy, scene):
+    """A 400 m square "Plane" at z = 0 whose UV map spans it once (U along +x), linked to ``scene``."""
+    mesh = bpy.data.meshes.new("Plane")
+    half = 200.0
+    mesh.from_pydata([(-half, -half, 0), (half, -half, 0), (half, half, 0), (-half, half, 0)], [], [(0, 1, 2, 3)])
+    uv = mesh.uv_layers.new(name="UVMap")
+    for loop, (u, v) in zip(uv.data, [(0, 0), (1, 0), (1, 1), (0, 1)], strict=True):
+        loop.uv = (u, v)
+    plane = bpy.data.objects.new("Plane", mesh)
+    scene.collection.objects.link(plane)
+    return plane
+
+
 def build_scene(bpy, pkg, tables, engine: str, osl: bool = False, size: int = SIZE):
     """Plane + sun + camera + Diffraction Skin; returns (material, camera, sun)."""
     scene = bpy.context.scene
@@ -138,14 +151,7 @@ def build_scene(bpy, pkg, tables, engine: str, osl: bool = False, size: int = SI
     world.node_tree.nodes["Background"].inputs[0].default_value = (0.0, 0.0, 0.0, 1.0)
     scene.world = world
 
-    mesh = bpy.data.meshes.new("Plane")
-    half = 200.0
-    mesh.from_pydata([(-half, -half, 0), (half, -half, 0), (half, half, 0), (-half, half, 0)], [], [(0, 1, 2, 3)])
-    uv = mesh.uv_layers.new(name="UVMap")
-    for loop, (u, v) in zip(uv.data, [(0, 0), (1, 0), (1, 1), (0, 1)], strict=True):
-        loop.uv = (u, v)
-    plane = bpy.data.objects.new("Plane", mesh)
-    scene.collection.objects.link(plane)
+    plane = uv_plane(bpy, scene)
 
     sun_data = bpy.data.lights.new("Sun", "SUN")
     sun_data.energy = 1.0

@@ -77,6 +77,20 @@ def schlick_glossy(bpy, f0: float):
     return material
 
 
+def luminance_against_glossy(bpy, pkg, tmp_path, f0: float, samples: int):
+    """(skin Y, Schlick glossy Y, the pixels the glossy lights to over 5 % of its peak): the scene
+    rendered with the plane's skin, then with :func:`schlick_glossy` of ``f0`` in its place."""
+    scene = bpy.context.scene
+    scene.cycles.samples = samples
+    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    skin = render_pixels(bpy, tmp_path / "skin.exr")
+    bpy.data.objects["Plane"].data.materials[0] = schlick_glossy(bpy, f0)
+    glossy = render_pixels(bpy, tmp_path / "glossy.exr")
+    weights = rec709_luminance()
+    y_skin, y_glossy = skin @ weights, glossy @ weights
+    return y_skin, y_glossy, y_glossy > 0.05 * y_glossy.max()
+
+
 @pytest.mark.parametrize("sigma_s_um", [5.0, 20.0])
 def test_a_flat_skin_reflects_like_a_fresnel_mirror(sigma_s_um, empty_scene, bpy_module, tmp_path):
     """A flat field under a large uniform area light shows R(θ)·Le: within 5 % of a Glossy BSDF of
@@ -90,15 +104,7 @@ def test_a_flat_skin_reflects_like_a_fresnel_mirror(sigma_s_um, empty_scene, bpy
     material.chebdiff.f0 = f0
     silence_base(material)
     add_light(bpy, "AREA", (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), energy=4000.0, size=40.0)
-    scene = bpy.context.scene
-    scene.cycles.samples = 64
-    pkg.chebdiff_addon.material_sync.sync_scene(scene)
-    skin = render_pixels(bpy, tmp_path / "skin.exr")
-    bpy.data.objects["Plane"].data.materials[0] = schlick_glossy(bpy, f0)
-    glossy = render_pixels(bpy, tmp_path / "glossy.exr")
-    weights = rec709_luminance()
-    y_skin, y_glossy = skin @ weights, glossy @ weights
-    seen = y_glossy > 0.05 * y_glossy.max()
+    y_skin, y_glossy, seen = luminance_against_glossy(bpy, pkg, tmp_path, f0, samples=64)
     ratio = y_skin[seen] / y_glossy[seen]
     total = y_skin[seen].sum() / y_glossy[seen].sum()
     print(f"flat skin σs {sigma_s_um} µm: Y ratio to Schlick glossy {total:.4f} over the plane, "
@@ -308,15 +314,7 @@ def test_a_flat_skin_reflects_a_near_sphere_light_like_a_fresnel_mirror(osl, emp
     centre = 1.5 * radius / math.cos(theta) * np.array([-math.sin(theta), 0.0, math.cos(theta)])
     light = add_light(bpy, "POINT", tuple(centre), energy=200.0, shadow_soft_size=radius)
     light.visible_camera = False
-    scene = bpy.context.scene
-    scene.cycles.samples = 256
-    pkg.chebdiff_addon.material_sync.sync_scene(scene)
-    skin = render_pixels(bpy, tmp_path / "skin.exr")
-    bpy.data.objects["Plane"].data.materials[0] = schlick_glossy(bpy, f0)
-    glossy = render_pixels(bpy, tmp_path / "glossy.exr")
-    weights = rec709_luminance()
-    y_skin, y_glossy = skin @ weights, glossy @ weights
-    seen = y_glossy > 0.05 * y_glossy.max()
+    y_skin, y_glossy, seen = luminance_against_glossy(bpy, pkg, tmp_path, f0, samples=256)
     total = y_skin[seen].sum() / y_glossy[seen].sum()
     print(f"near sphere light/{'osl' if osl else 'nodes'}: Y ratio to Schlick glossy {total:.4f} over "
           f"{seen.sum()} pixels")

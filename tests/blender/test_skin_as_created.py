@@ -30,6 +30,7 @@ from test_material_render import (  # noqa: E402
     node_material,
     rec709_luminance,
     render_pixels,
+    uv_plane,
 )
 from test_node_group import flat_tables, schlick_glossy  # noqa: E402
 
@@ -63,14 +64,7 @@ def skin_scene(bpy, pkg, tables, path: str, size: int, world: float = 0.0):
         world_data.use_nodes = True
     world_data.node_tree.nodes["Background"].inputs[0].default_value = (world, world, world, 1.0)
     scene.world = world_data
-    mesh = bpy.data.meshes.new("Plane")
-    half = 200.0
-    mesh.from_pydata([(-half, -half, 0), (half, -half, 0), (half, half, 0), (-half, half, 0)], [], [(0, 1, 2, 3)])
-    uv = mesh.uv_layers.new(name="UVMap")
-    for loop, (u, v) in zip(uv.data, [(0, 0), (1, 0), (1, 1), (0, 1)], strict=True):
-        loop.uv = (u, v)
-    plane = bpy.data.objects.new("Plane", mesh)
-    scene.collection.objects.link(plane)
+    plane = uv_plane(bpy, scene)
     camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     camera.data.lens = 18.0
     camera.data.sensor_width = 36.0
