@@ -164,6 +164,11 @@ def source_signature(world_source: dict | None) -> list | None:
     return entry
 
 
+def _input_path(node_name: str, index: int) -> str:
+    """The data path, from the world, of input ``index``'s value on the world's node ``node_name``."""
+    return f'node_tree.nodes["{bpy.utils.escape_identifier(node_name)}"].inputs[{index}].default_value'
+
+
 class Radiance:
     """The world's radiance (RGB in the working space) inside a diffraction group being built by
     ``b``: values driven by the world, read once per group; :meth:`at` a world-space direction."""
@@ -173,13 +178,13 @@ class Radiance:
         world, background = world_source["world"], world_source["background"]
         self.strength = 1.0
         if background:
-            path = f'node_tree.nodes["{bpy.utils.escape_identifier(background)}"].inputs[1].default_value'
+            path = _input_path(background, 1)
             self.strength = b.value("World Strength", world.node_tree.nodes[background].inputs[1].default_value)
             nodes.drive(self.strength, None, world, data_path=path, id_type="WORLD")
         self.colour = self.mapping = None
         if world_source["kind"] == "COLOUR":
             if background:
-                path = f'node_tree.nodes["{bpy.utils.escape_identifier(background)}"].inputs[0].default_value'
+                path = _input_path(background, 0)
                 value = world.node_tree.nodes[background].inputs[0].default_value
             else:
                 path, value = "color", world.color
@@ -194,14 +199,13 @@ class Radiance:
         b, world, mapping = self.b, self.source["world"], self.mapping
         node = b.node("ShaderNodeMapping", [(0, direction)], vector_type=mapping.vector_type,
                       name=f"World Mapping {j}")
-        escaped = bpy.utils.escape_identifier(mapping.name)
         for index, socket in enumerate(node.inputs):
             if index == 0 or not socket.enabled:
                 continue
             socket.default_value = mapping.inputs[index].default_value
             for axis in range(3):
                 nodes.drive(socket, axis, world, id_type="WORLD",
-                            data_path=f'node_tree.nodes["{escaped}"].inputs[{index}].default_value[{axis}]')
+                            data_path=f"{_input_path(mapping.name, index)}[{axis}]")
         return node.outputs[0]
 
     def at(self, direction, j: int):
