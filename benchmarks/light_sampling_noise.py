@@ -23,7 +23,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from render_cost import VIEWS  # noqa: E402
+from render_cost import VIEWS, open_demo  # noqa: E402
 
 
 def _render(bpy, scene, samples: int) -> tuple[np.ndarray, float]:
@@ -51,25 +51,15 @@ def main(argv=None) -> int:
     parser.add_argument("--view", default="demo", choices=sorted(VIEWS))
     args = parser.parse_args(argv)
 
-    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="chebdiff-bench-"))
-    sys.path.insert(0, str(ROOT / "scripts"))
-    import bpy
-    import make_demo_blend
-
-    pkg = make_demo_blend.load_package()
+    bpy, make_demo_blend, pkg, scene = open_demo(args.blend, args.frame, args.width, args.height)
     sync_scene = make_demo_blend.submodule(pkg, "chebdiff_addon.material_sync").sync_scene
-    bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()))
-    scene = bpy.data.scenes["Snake"]
-    scene.frame_set(args.frame)
     if VIEWS[args.view] is not None:
         location, target = VIEWS[args.view]
         scene.camera.animation_data_clear()
         scene.camera.location = location
         make_demo_blend.look_at(scene.camera, target)
-    scene.render.resolution_x, scene.render.resolution_y = args.width, args.height
     scene.render.image_settings.file_format = "OPEN_EXR"
     scene.render.image_settings.color_depth = "32"
-    scene.cycles.device = "CPU"
     scene.cycles.shading_system = False
     scene.cycles.use_denoising = False
     scene.cycles.use_adaptive_sampling = False

@@ -32,6 +32,25 @@ ROOT = Path(__file__).resolve().parents[1]
 VIEWS = {"demo": None, "close-up": ((-1.2, 0.12, 0.5), (-1.2, 0.3, 0.1))}
 
 
+def open_demo(blend: str, frame: int, width: int, height: int):
+    """(bpy, make_demo_blend, the add-on package, the "Snake" scene) of ``blend`` opened at ``frame``,
+    ``width`` × ``height``, on the CPU, in a throw-away Blender user folder."""
+    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="chebdiff-bench-"))
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import bpy
+    import make_demo_blend
+
+    pkg = make_demo_blend.load_package()
+    bpy.ops.wm.open_mainfile(filepath=str(Path(blend).resolve()))
+    scene = bpy.data.scenes["Snake"]
+    if bpy.context.window is not None:
+        bpy.context.window.scene = scene
+    scene.frame_set(frame)
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.cycles.device = "CPU"
+    return bpy, make_demo_blend, pkg, scene
+
+
 def _render(bpy, scene, repeats: int) -> float:
     scene.render.filepath = os.path.join(tempfile.gettempdir(), "chebdiff_bench.png")
     bpy.ops.render.render(write_still=False, scene=scene.name)  # warm-up
@@ -86,22 +105,10 @@ def main(argv=None) -> int:
     parser.add_argument("--json", default="")
     args = parser.parse_args(argv)
 
-    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="chebdiff-bench-"))
-    sys.path.insert(0, str(ROOT / "scripts"))
-    import bpy
-    import make_demo_blend
-
-    pkg = make_demo_blend.load_package()
+    bpy, make_demo_blend, pkg, scene = open_demo(args.blend, args.frame, args.width, args.height)
     sync_scene = make_demo_blend.submodule(pkg, "chebdiff_addon.material_sync").sync_scene
     owned = make_demo_blend.submodule(pkg, "chebdiff_addon.contract").OWNED_NODES
-    bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()))
-    scene = bpy.data.scenes["Snake"]
-    if bpy.context.window is not None:
-        bpy.context.window.scene = scene
-    scene.frame_set(args.frame)
-    scene.render.resolution_x, scene.render.resolution_y = args.width, args.height
     scene.cycles.samples = args.samples
-    scene.cycles.device = "CPU"
     skin = bpy.data.materials[make_demo_blend.SKIN]
     results = {"blender": bpy.app.version_string, "samples": args.samples, "resolution": [args.width, args.height],
                "frame": args.frame, "threads": os.cpu_count(), "cases": []}
