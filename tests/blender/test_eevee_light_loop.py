@@ -48,8 +48,8 @@ OCCLUDER_HEIGHT = 0.6
 #: Render samples of the area light's renders (its shape is integrated by sampling).
 AREA_SAMPLES = 256
 AREA_FILTER_PX = 0.05
-#: Render samples of ``test_lighting``'s lights of visible size (its Cycles renders take as many).
-SHAPE_SAMPLES = 1024
+#: Render samples of the lights of visible size (p95 |ΔY| ≤ 0.5 % of p99.5 at 256; the bar is 3 %).
+SHAPE_SAMPLES = 256
 SHADOW_SAMPLES = 16
 #: Pixels this far (m, on the plane) from the shadow's edge are left out of either side.
 EDGE_MARGIN = 0.15
@@ -282,7 +282,7 @@ def test_sixteen_point_lights(loop_scene, bpy_module, tables, tmp_path):
 @pytest.mark.parametrize("case", sorted(SHAPED))
 def test_lights_of_visible_size_converge_to_their_integral(case, loop_scene, bpy_module, tables, tmp_path):
     """``test_lighting``'s tilted area light, 5° sun and 25 cm sphere in EEVEE's loop: p95 of |ΔY| ≤ 3 %
-    of p99.5 after 1024 render samples (as in Cycles), total within 2 %."""
+    of p99.5 after SHAPE_SAMPLES render samples, total within 2 %."""
     bpy = bpy_module
     size = 16
     material, _, sun = build_scene(bpy, loop_scene, tables, eevee_engine(bpy), size=size)

@@ -47,7 +47,8 @@ def light_names(material) -> list[str]:
     return sorted(n.name[: -len(" Energy")] for n in diffraction_tree(material).nodes if n.name.endswith(" Energy"))
 
 
-def add_light(bpy, kind: str, location=(0.0, 0.0, 3.0), rotation=(0.0, 0.0, 0.0), **settings):
+def add_light(bpy, kind: str, location=(0.0, 0.0, 3.0), rotation=(0.0, 0.0, 0.0), update: bool = True, **settings):
+    """A light object in the scene; ``update`` the view layer (which rebuilds the materials' lights) at once."""
     data = bpy.data.lights.new(f"{kind.title()} Light", kind)
     for key, value in settings.items():
         if key == "exposure" and not hasattr(data, key):
@@ -56,7 +57,8 @@ def add_light(bpy, kind: str, location=(0.0, 0.0, 3.0), rotation=(0.0, 0.0, 0.0)
     obj = bpy.data.objects.new(data.name, data)
     obj.location, obj.rotation_euler = location, rotation
     bpy.context.scene.collection.objects.link(obj)
-    bpy.context.view_layer.update()
+    if update:
+        bpy.context.view_layer.update()
     return obj
 
 
@@ -483,8 +485,8 @@ def test_sixteen_lights_of_visible_size_render_in_cycles(kind, osl, empty_scene,
     scene = bpy.context.scene
     settings = {"shadow_soft_size": 0.2} if kind == "POINT" else {"size": 0.5}
     lamps = [add_light(bpy, kind, (math.cos(k), math.sin(k), 2.0), (0.2 * math.sin(k), 0.2 * math.cos(k), 0.0),
-                       energy=10.0, **settings) for k in range(16)]
-    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+                       update=False, energy=10.0, **settings) for k in range(16)]
+    bpy.context.view_layer.update()  # one rebuild for the sixteen
     assert len(light_names(material)) == 16
     together = render_pixels(bpy, tmp_path / "all.exr")
     alone = []
