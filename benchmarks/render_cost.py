@@ -106,7 +106,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     bpy, make_demo_blend, pkg, scene = open_demo(args.blend, args.frame, args.width, args.height)
-    sync_scene = make_demo_blend.submodule(pkg, "chebdiff_addon.material_sync").sync_scene
+    sync_scene = make_demo_blend.submodule(pkg, "chebdiff_addon.shading.material_sync").sync_scene
     owned = make_demo_blend.submodule(pkg, "chebdiff_addon.contract").OWNED_NODES
     scene.cycles.samples = args.samples
     skin = bpy.data.materials[make_demo_blend.SKIN]

@@ -7,7 +7,7 @@ of scene-fitted tables against the paper's full domain at equal error.
         [--eval-pairs 1500] [--field-size 0] [--json out.json]
 
 Blender 5.0 only (Blender 4.2 cannot read the demo's file format). The demo's
-"Snake" scene is analysed by the add-on (``chebdiff_addon.scene_analysis``: its
+"Snake" scene is analysed by the add-on (``chebdiff_addon.bake.scene_analysis``: its
 animated camera and the material's circling point light over frames 1…48, at most
 ``--max-vertices`` vertices of the snake); the fit uses those direction pairs, and
 the error is measured with Method BR at *other* direction pairs of the same scene
@@ -76,7 +76,7 @@ def main(argv=None) -> int:
     sub = lambda name: make_demo_blend.submodule(pkg, name)  # noqa: E731
     from analysis import scene_gain
 
-    analysis, bake_job = sub("chebdiff_addon.scene_analysis"), sub("chebdiff_addon.bake_job")
+    analysis, bake_job = sub("chebdiff_addon.bake.scene_analysis"), sub("chebdiff_addon.bake.bake_job")
     scene_domain = sub("precompute.scene_domain")
     bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()))
     scene = bpy.data.scenes[args.scene]

@@ -5,7 +5,10 @@ module below registers its own classes (or handlers) and is unregistered in reve
 """
 from __future__ import annotations
 
-from . import bake_job, batch, handlers, operators, panels, properties, scene_analysis, viewport
+from . import handlers
+from .bake import bake_job, batch, scene_analysis
+from .shading import viewport
+from .ui import operators, panels, properties
 
 #: Registered in this order, unregistered in reverse.
 MODULES = (properties, operators, panels, batch, handlers, viewport)

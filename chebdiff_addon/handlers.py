@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import bpy
 
-from . import material_sync, scene_analysis, viewport
+from .bake import scene_analysis
+from .shading import material_sync, viewport
 
 #: (handler list, callbacks) in call order.
 ROUTES = (

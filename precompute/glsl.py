@@ -1,7 +1,7 @@
 """GLSL of the runtime function: the shader sources and the packing of tables and parameters (no bpy, no GPU).
 
 ``shaders/chebdiff_functions.glsl`` holds functions only (ARCHITECTURE.md, GLSL). The
-Blender viewport (``chebdiff_addon/viewport.py``) declares around it what this module
+Blender viewport (``chebdiff_addon/shading/viewport.py``) declares around it what this module
 lists in GPUShaderCreateInfo terms (:data:`DEFINES`, :data:`TYPEDEF`, :data:`UNIFORM_BUFS`,
 :data:`PUSH_CONSTANTS`, :data:`SAMPLERS`, :data:`VERTEX_INPUTS`, :data:`INTERFACE`,
 :data:`FRAGMENT_OUTPUTS`) with :data:`VERTEX_MAIN` and :func:`fragment_source`; the
@@ -125,7 +125,7 @@ def fragment_source(functions: str | None = None) -> str:
     return (functions_source() if functions is None else functions) + FRAGMENT_MAIN
 
 
-#: The viewport shader's resources, in GPUShaderCreateInfo terms. ``chebdiff_addon.viewport.create_info``
+#: The viewport shader's resources, in GPUShaderCreateInfo terms. ``chebdiff_addon.shading.viewport.create_info``
 #: turns them into Blender's create info; ``tests/glsl_harness.py`` turns the same lists into
 #: plain GLSL declarations to compile and run this exact shader on moderngl.
 #: Push constants are kept under Vulkan's guaranteed 128 bytes (here 80); everything

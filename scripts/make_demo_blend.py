@@ -271,7 +271,7 @@ def build_snake_scene(pkg, scene, resolution: int, max_L: int, L: int, field_siz
     s.max_L = max_L
     s.resolution = resolution
     if bake:
-        bake_job = submodule(pkg, "chebdiff_addon.bake_job")
+        bake_job = submodule(pkg, "chebdiff_addon.bake.bake_job")
         start = time.perf_counter()
         level, message = bake_job.bake_material(material)
         print(f"make_demo_blend: {message} ({time.perf_counter() - start:.1f} s)", flush=True)
@@ -286,7 +286,7 @@ def build_lab_scene(pkg, lab, skin):
 
     configure_render(lab)
     lab.world = dim_world("Lab World", 0.005)
-    screen_module = submodule(pkg, "chebdiff_addon.screen")
+    screen_module = submodule(pkg, "chebdiff_addon.shading.screen")
     patch, beam, screen, material = screen_module.make_lab_setup(
         lab, skin, incidence_deg=20.0, screen_height=1.0, screen_size=3.0, strength=0.3, L=int(skin.chebdiff.L))
     beam.data.energy = 1.0

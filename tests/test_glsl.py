@@ -334,7 +334,7 @@ def test_functions_file_has_no_host_declarations():
 
 
 # ---------------------------------------------------------------------------
-# The viewport shader (precompute/glsl.py, as chebdiff_addon/viewport.py declares it), end to end on moderngl
+# The viewport shader (precompute/glsl.py, as chebdiff_addon/shading/viewport.py declares it), end to end on moderngl
 # ---------------------------------------------------------------------------
 
 def _look_at(eye, target, up=(0.0, 0.0, 1.0)):

@@ -43,14 +43,14 @@ def test_shadow_rays_and_jitter_match_the_node_path():
     osl = defines(OSL_HEADER)
     contract = ROOT / "chebdiff_addon" / "contract.py"
     assert osl["CHEBDIFF_FAR"] == module_constant(contract, "FAR_DISTANCE")
-    group = ROOT / "chebdiff_addon" / "diffraction_group.py"
+    group = ROOT / "chebdiff_addon" / "shading" / "diffraction_group.py"
     assert osl["CHEBDIFF_JITTER_SCALE"] == module_constant(group, "JITTER_SCALE")
     assert osl["CHEBDIFF_MAX_THROUGHPUT"] == module_constant(group, "MAX_THROUGHPUT")
 
 
 def test_light_type_codes_are_the_light_scripts():
     """The OSL light script branches on Type 2 (area) and Type 0 (sun); every other code is a sphere."""
-    codes = module_constant(ROOT / "chebdiff_addon" / "osl_group.py", "LIGHT_TYPE_CODES")
+    codes = module_constant(ROOT / "chebdiff_addon" / "shading" / "osl_group.py", "LIGHT_TYPE_CODES")
     text = OSL_LIGHT.read_text(encoding="utf-8")
     branches = {int(code) for code in re.findall(r"Type == (\d+)", text)}
     assert branches == {codes["AREA"], codes["SUN"]}

@@ -6,6 +6,10 @@
   (which imports as ``bl_ext.<repository>.chebdiff``) both reach their own modules by relative imports.
 - ``analysis/`` (the report, the figures and their studies) has no import cycles, imports no
   Blender module, the add-on or a tool, and stays out of the extension with ``studies/``.
+- ``chebdiff_addon/`` has rooms, one subpackage per job, layered bottom to top as ``ROOMS`` lists them:
+  a room's modules import their own room, the rooms below it, ``contract`` and ``precompute``, never a room
+  above (``shading`` never imports ``bake`` or ``ui``, ``bake`` never ``ui``); only the add-on's root modules
+  (``__init__``, ``handlers``) reach every room.
 - ``docs/ARCHITECTURE.md``'s "Data contract" section lists exactly the names and values of
   ``chebdiff_addon/contract.py``.
 
@@ -31,6 +35,10 @@ CORE, ADDON, ANALYSIS = "precompute", "chebdiff_addon", "analysis"
 TOOLS = {"benchmarks", "tests", "studies", "scripts"}
 #: Blender's modules, which the core must never import (it runs outside Blender too).
 BLENDER = {"bpy", "bmesh", "gpu", "gpu_extras", "mathutils", "addon_utils", "bpy_extras", "cycles"}
+#: The add-on's rooms, bottom to top: each may import those before it, none those after it.
+ROOMS = ("shading", "bake", "ui")
+#: The one module at the add-on's root that the rooms import.
+SHARED = f"{ADDON}.contract"
 CONTRACT = ROOT / ADDON / "contract.py"
 ARCHITECTURE = ROOT / "docs" / "ARCHITECTURE.md"
 CONTRACT_SECTION = "## Data contract"
@@ -42,13 +50,21 @@ class Import:
     relative: bool
 
 
+def _module_name(path: Path) -> str:
+    """The dotted name of a module file from the repository root (a package's ``__init__`` named as the package)."""
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
 def _modules(package: str) -> dict[str, ast.Module]:
-    """Module name → syntax tree of every module of ``package`` (its ``__init__`` named as the package)."""
-    modules = {}
-    for path in sorted((ROOT / package).glob("*.py")):
-        name = package if path.stem == "__init__" else f"{package}.{path.stem}"
-        modules[name] = ast.parse(path.read_text(encoding="utf-8"), str(path))
-    return modules
+    """Module name → syntax tree of every module of ``package`` and its subpackages."""
+    return {_module_name(path): ast.parse(path.read_text(encoding="utf-8"), str(path))
+            for path in sorted((ROOT / package).rglob("*.py"))}
+
+
+def _packages(package: str) -> set[str]:
+    """``package`` and the dotted names of its subpackages."""
+    return {_module_name(path) for path in (ROOT / package).rglob("__init__.py")}
 
 
 def _imports(module: str, tree: ast.Module, known: set[str], packages: set[str]) -> set[Import]:
@@ -100,7 +116,8 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 def extension():
     """Module name → its imports, for both packages (each resolved against both)."""
     trees = {**_modules(CORE), **_modules(ADDON)}
-    return {name: _imports(name, tree, set(trees), {CORE, ADDON}) for name, tree in trees.items()}
+    packages = _packages(CORE) | _packages(ADDON)
+    return {name: _imports(name, tree, set(trees), packages) for name, tree in trees.items()}
 
 
 @pytest.fixture(scope="module")
@@ -150,6 +167,45 @@ def test_analysis_has_no_cycles_and_imports_only_the_core(analysis):
     offending = {name: sorted(top & forbidden) for name, top in _tops(analysis, ANALYSIS).items() if top & forbidden}
     assert not offending, f"analysis/ imports Blender, the add-on or repository tools: {offending}"
     assert any(CORE in top for top in _tops(analysis, ANALYSIS).values())
+
+
+def _room(module: str) -> str | None:
+    """The room of an add-on module, None for the add-on's root modules."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 2 and parts[1] in ROOMS else None
+
+
+def _upward_imports(imports: dict[str, set[Import]]) -> dict[str, list[str]]:
+    """Add-on module → the add-on modules it imports against the rooms' order: a room above its own, or a
+    root module other than ``contract`` (``__init__`` and ``handlers`` sit above every room)."""
+    offending = {}
+    for name, found in imports.items():
+        room = _room(name)
+        if room is None:
+            continue
+        allowed = set(ROOMS[: ROOMS.index(room) + 1])
+        wrong = sorted(i.target for i in found if i.target.split(".")[0] == ADDON and i.target != SHARED
+                       and _room(i.target) not in allowed)
+        if wrong:
+            offending[name] = wrong
+    return offending
+
+
+def test_addon_rooms_import_only_downward(extension):
+    addon = {name: imports for name, imports in extension.items() if name.split(".")[0] == ADDON}
+    assert {_room(name) for name in addon} == {*ROOMS, None}
+    offending = _upward_imports(addon)
+    assert not offending, f"add-on modules importing a room above their own (or a root module): {offending}"
+
+
+def test_room_rule_sees_shading_import_ui():
+    """The rule above can fail: a lazy import of a ui module inside a shading function is found."""
+    source = "from .. import contract\nfrom . import nodes\ndef f():\n    from ..ui import panels\n"
+    known = {f"{ADDON}.contract", f"{ADDON}.shading.nodes", f"{ADDON}.ui.panels"}
+    module = f"{ADDON}.shading.material"
+    found = _imports(module, ast.parse(source), known, {ADDON, f"{ADDON}.shading", f"{ADDON}.ui"})
+    assert _upward_imports({module: found}) == {module: [f"{ADDON}.ui.panels"]}
+    assert _upward_imports({f"{ADDON}.ui.panels": {Import(f"{ADDON}.shading.nodes", True)}}) == {}
 
 
 def test_import_rules_see_an_import_of_analysis():
@@ -267,15 +323,22 @@ def test_layout_lists_every_module(package):
     layout = ARCHITECTURE.read_text(encoding="utf-8").split("## Layout\n", 1)[1].split("\n## ", 1)[0]
     entry = re.search(rf"^- `{package}/`.*?(?=^- |\Z)", layout, flags=re.MULTILINE | re.DOTALL)
     assert entry is not None, f"docs/ARCHITECTURE.md's layout has no entry for {package}/"
-    files = sorted(p.name for p in (ROOT / package).glob("*.py"))
-    missing = [name for name in files if f"`{name}`" not in entry.group(0)]
+    missing = []
+    for path in sorted((ROOT / package).rglob("*.py")):
+        folder = path.parent.relative_to(ROOT / package)
+        text = entry.group(0)
+        if folder.parts:  # a room's modules under the room's own item: "  - `room/` ..." and its nested items
+            room = re.search(rf"^  - `{folder.as_posix()}/`.*?(?=^  - |\Z)", text, flags=re.MULTILINE | re.DOTALL)
+            text = room.group(0) if room else ""
+        if f"`{path.name}`" not in text:
+            missing.append(path.relative_to(ROOT / package).as_posix())
     assert not missing, f"{package}/ files missing from docs/ARCHITECTURE.md's layout: {missing}"
 
 
 def test_documents_name_only_existing_contract_constants():
     """A ``contract.NAME`` anywhere in the documents or the code names a constant that exists."""
     names = {name.split("[")[0] for name in _contract_entries()}
-    paths = [ARCHITECTURE, ROOT / "README.md", *sorted((ROOT / ADDON).glob("*.py"))]
+    paths = [ARCHITECTURE, ROOT / "README.md", *sorted((ROOT / ADDON).rglob("*.py"))]
     stale = sorted({f"{path.relative_to(ROOT)}: contract.{name}" for path in paths
                     for name in re.findall(r"\bcontract\.([A-Z][A-Z0-9_]*)", path.read_text(encoding="utf-8"))
                     if name not in names})

@@ -195,7 +195,7 @@ def test_batch_refuses_bad_flags_and_changes_nothing(args, fragments, baked, emp
     files = _files(inputs)
     argv = ["bake", *_expand(args, inputs)] + ([] if "--object" in args else ["--object", "Plane"])
     started = time.perf_counter()
-    code = empty_scene.chebdiff_addon.batch.main(argv)
+    code = empty_scene.chebdiff_addon.bake.batch.main(argv)
     seconds = time.perf_counter() - started
     line = _one_error_line(capsys.readouterr().err)
     assert code == 2 and all(f in line for f in fragments), (code, line)
@@ -209,7 +209,7 @@ def test_batch_failed_call_leaves_no_values_behind(baked, empty_scene, bpy_modul
     """After a refused --pixel-size-um nan the next call runs: nothing of the refused call stayed."""
     bpy = bpy_module
     material, before = baked
-    batch = empty_scene.chebdiff_addon.batch
+    batch = empty_scene.chebdiff_addon.bake.batch
     assert batch.main(["bake", "--object", "Plane", "--pixel-size-um", "nan", "--resolution", "31"]) == 2
     _assert_unchanged(bpy, material, before)
     capsys.readouterr()
@@ -219,7 +219,7 @@ def test_batch_failed_call_leaves_no_values_behind(baked, empty_scene, bpy_modul
 
 
 def test_batch_help_documents_the_exit_codes(empty_scene, capsys):
-    batch = empty_scene.chebdiff_addon.batch
+    batch = empty_scene.chebdiff_addon.bake.batch
     assert batch.main(["bake", "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
     assert "2 bad input, refused before anything changed" in text and "1 the bake or the save failed" in text
@@ -375,7 +375,7 @@ def test_gsf_units_are_the_files_unless_overridden(empty_scene, bpy_module, inpu
     Override Units is on."""
     bpy = bpy_module
     ext = empty_scene
-    bake_job = ext.chebdiff_addon.bake_job
+    bake_job = ext.chebdiff_addon.bake.bake_job
     path = inputs / "scan.gsf"
     with pytest.warns(UserWarning, match="too coarse for visible light"):  # as the bake reports it
         cli_field = _pc(ext, "readers").load_heightfield(path)
@@ -407,7 +407,7 @@ def test_batch_overrides_only_the_scale_it_is_given(empty_scene, bpy_module, inp
     bpy = bpy_module
     obj, material = _plane(bpy)
     obj.name = "Plane"
-    batch = empty_scene.chebdiff_addon.batch
+    batch = empty_scene.chebdiff_addon.bake.batch
     code = batch.main(["bake", "--object", "Plane", "--heightfield", str(inputs / "scan.gsf"), "--height-um", "0.4"])
     assert code == 0, capsys.readouterr().err
     meta = json.loads(material["chebdiff_tables"])["meta"]
@@ -423,7 +423,7 @@ def test_batch_overrides_only_the_scale_it_is_given(empty_scene, bpy_module, inp
 ])
 def test_panel_says_which_scales_apply(name, text, in_use, empty_scene, bpy_module, inputs):
     bpy = bpy_module
-    bake_job = empty_scene.chebdiff_addon.bake_job
+    bake_job = empty_scene.chebdiff_addon.bake.bake_job
     obj, material = _plane(bpy, source='FILE', filepath=str(inputs / name))
     assert bake_job.file_units_text(material.chebdiff).startswith(text)
     assert bake_job.settings_in_use(material.chebdiff) == in_use
@@ -433,7 +433,7 @@ def test_panel_says_which_scales_apply(name, text, in_use, empty_scene, bpy_modu
 
 
 def test_file_units_are_read_once_per_file_version(empty_scene, bpy_module, inputs, tmp_path, monkeypatch):
-    bake_job = empty_scene.chebdiff_addon.bake_job
+    bake_job = empty_scene.chebdiff_addon.bake.bake_job
     path = tmp_path / "scan.gsf"
     path.write_bytes((inputs / "scan.gsf").read_bytes())
     calls = []
@@ -462,10 +462,10 @@ def test_missing_table_images_render_black_and_say_why(empty_scene, bpy_module, 
     harness.silence_base(material)
     assert harness.render_pixels(bpy, tmp_path / "before.exr").max() > 0.0  # the diffraction is there
     record = json.loads(material["chebdiff_tables"])
-    for name in ext.chebdiff_addon.table_images.record_image_names(record):
+    for name in ext.chebdiff_addon.shading.table_images.record_image_names(record):
         bpy.data.images.remove(bpy.data.images[name])
     capsys.readouterr()
-    ext.chebdiff_addon.material_sync.sync_scene(bpy.context.scene)  # what the depsgraph handler runs
+    ext.chebdiff_addon.shading.material_sync.sync_scene(bpy.context.scene)  # what the depsgraph handler runs
     assert "Skin: the table images are missing (deleted?): the diffraction renders black" in capsys.readouterr().out
     assert "table images are missing" in material.chebdiff.last_warning
     assert "table images are missing" in _texts(_draw(bpy, ext, material))
@@ -475,7 +475,7 @@ def test_missing_table_images_render_black_and_say_why(empty_scene, bpy_module, 
 
 def test_renaming_the_material_during_a_threaded_bake_keeps_the_result(empty_scene, bpy_module):
     bpy = bpy_module
-    bake_job = empty_scene.chebdiff_addon.bake_job
+    bake_job = empty_scene.chebdiff_addon.bake.bake_job
     obj, material = _plane(bpy)
     job = bake_job.new_job(material)
     renamed = threading.Event()
@@ -489,7 +489,7 @@ def test_renaming_the_material_during_a_threaded_bake_keeps_the_result(empty_sce
     assert level in ('INFO', 'WARNING') and "Renamed" in message, message
     record = json.loads(material["chebdiff_tables"])
     assert record["images"] == [f"chebdiff.Renamed.T{m:02d}" for m in range(MAX_L)]
-    assert empty_scene.chebdiff_addon.table_images.table_images(material) is not None
+    assert empty_scene.chebdiff_addon.shading.table_images.table_images(material) is not None
     assert material.chebdiff.status == 'DONE' and bake_job.ACTIVE_JOBS == {}
 
 
@@ -499,7 +499,7 @@ def test_every_light_up_to_the_limit_then_the_brightest(count, baked, empty_scen
     bpy = bpy_module
     material, _ = baked
     ext = empty_scene
-    skin = ext.chebdiff_addon.material
+    skin = ext.chebdiff_addon.shading.material
     scene = bpy.context.scene
     names = []
     for k in range(count):

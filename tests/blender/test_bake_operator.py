@@ -56,7 +56,7 @@ def _tree_snapshot(material):
 
 def _reference_tables(ext, material):
     """The same bake computed directly with the precompute code (deterministic)."""
-    bake_job = ext.chebdiff_addon.bake_job
+    bake_job = ext.chebdiff_addon.bake.bake_job
     settings = bake_job.settings_from_material(material)
     field, _ = bake_job.load_field(settings)
     return bake_job.compute_tables(settings, field)
@@ -101,7 +101,7 @@ def test_bake_writes_float_packed_images(empty_scene, bpy_module, baked, tmp_pat
     # The bake's threads add their wavelength batches in the order they finish (float32 partial sums).
     assert s.error_by_L() == pytest.approx(reference.meta["truncation_error_by_L"], rel=1e-5)
     # read_tables reconstructs exactly what was baked
-    tables = ext.chebdiff_addon.table_images.read_tables(material)
+    tables = ext.chebdiff_addon.shading.table_images.read_tables(material)
     np.testing.assert_array_equal(tables.images, reference.images)
     assert tables.grid == reference.grid and tables.method == "chebyshev"
     # the packed float32 data survive a save and a reload
@@ -156,7 +156,7 @@ def _cancel_after_first_progress(job):
 
 def test_cancelled_bake_keeps_previous_tables(empty_scene, bpy_module, baked):
     bpy = bpy_module
-    bake_job = empty_scene.chebdiff_addon.bake_job
+    bake_job = empty_scene.chebdiff_addon.bake.bake_job
     obj, material = baked
     before = {name: _pixels(bpy.data.images[name]).copy() for name in _chebdiff_images(bpy)}
     tree_before = _tree_snapshot(material)
@@ -188,7 +188,7 @@ def test_cancelled_bake_keeps_previous_tables(empty_scene, bpy_module, baked):
 
 def test_threaded_bake_completes(empty_scene, bpy_module):
     bpy = bpy_module
-    bake_job = empty_scene.chebdiff_addon.bake_job
+    bake_job = empty_scene.chebdiff_addon.bake.bake_job
     obj, material = _plane(bpy)
     job = bake_job.new_job(material)
     fractions = []
@@ -271,7 +271,7 @@ def test_reachable_domain_writes_domain_image(empty_scene, bpy_module):
     obj, material = _plane(bpy, domain='REACHABLE')
     assert bpy.ops.chebdiff.bake(material="Skin") == {'FINISHED'}
     assert _chebdiff_images(bpy) == _names("Skin", 2, domain=True)
-    tables = empty_scene.chebdiff_addon.table_images.read_tables(material)
+    tables = empty_scene.chebdiff_addon.shading.table_images.read_tables(material)
     reference = _reference_tables(empty_scene, material)
     np.testing.assert_array_equal(tables.w_range, reference.w_range)
     material.chebdiff.domain = 'PAPER'
@@ -339,4 +339,4 @@ def test_duplicated_renamed_and_long_named_materials(empty_scene, bpy_module, ba
     record = json.loads(material["chebdiff_tables"])
     assert all(bpy.data.images.get(name) is not None for name in record["images"])
     assert len([i for i in bpy.data.images if i.name.startswith("chebdiff.")]) == 10
-    assert empty_scene.chebdiff_addon.table_images.read_tables(material) is not None
+    assert empty_scene.chebdiff_addon.shading.table_images.read_tables(material) is not None

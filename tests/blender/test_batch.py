@@ -1,7 +1,7 @@
 """The headless batch command, end to end in fresh Python processes running bpy.
 
 Each subprocess installs the extension zip into its own throw-away Blender user folder
-and calls ``bl_ext.user_default.chebdiff.chebdiff_addon.batch.main(argv)`` (what
+and calls ``bl_ext.user_default.chebdiff.chebdiff_addon.bake.batch.main(argv)`` (what
 ``blender -b FILE -c chebdiff ...`` calls through ``bpy.utils.register_cli_command``;
 bpy-as-a-module cannot take ``-c`` itself).
 """
@@ -20,7 +20,7 @@ import importlib, json, sys
 import bpy
 result = bpy.ops.extensions.package_install_files(filepath=sys.argv[1], repo="user_default", enable_on_install=True)
 assert result == {"FINISHED"}, result
-batch = importlib.import_module("bl_ext.user_default.chebdiff.chebdiff_addon.batch")
+batch = importlib.import_module("bl_ext.user_default.chebdiff.chebdiff_addon.bake.batch")
 code = batch.main(json.loads(sys.argv[2]))
 sys.stdout.flush()
 sys.stderr.flush()
@@ -69,7 +69,7 @@ def test_batch_bake_and_save(extension_zip, scene_file, tmp_path, bpy_module, em
     assert material is not None and material.name == "Diffraction Skin"
     record = json.loads(material["chebdiff_tables"])
     assert record["L"] == 2 and record["grid_size"] == 51
-    bake_job = empty_scene.chebdiff_addon.bake_job
+    bake_job = empty_scene.chebdiff_addon.bake.bake_job
     settings = bake_job.settings_from_material(material)
     reference = bake_job.compute_tables(settings, bake_job.load_field(settings)[0])
     for m in range(2):
@@ -112,7 +112,7 @@ def test_batch_help(extension_zip, tmp_path):
 
 def test_batch_main_in_process(empty_scene, bpy_module, capsys):
     """main() returns codes (never exits) when called inside a running Blender."""
-    batch = empty_scene.chebdiff_addon.batch
+    batch = empty_scene.chebdiff_addon.bake.batch
     assert batch.main(["bake", "--object", "Missing"]) == 2
     assert "--object 'Missing': no such object" in capsys.readouterr().err
     assert batch.main([]) == 2
@@ -147,7 +147,7 @@ def test_an_unknown_material_is_refused_unless_asked_for(empty_scene, bpy_module
     """A typo in --material used to create a material and put it in the object's slot, exit 0."""
     bpy = bpy_module
     plane = _plane_wearing(bpy, "PlaneMat")
-    batch = empty_scene.chebdiff_addon.batch
+    batch = empty_scene.chebdiff_addon.bake.batch
     before = _materials(bpy)
     line = _refused(batch, capsys, ["bake", "--object", "Plane", "--material", "PlaneMatt", *SMALL],
                     "--material 'PlaneMatt': no such material")
@@ -174,7 +174,7 @@ def test_linked_and_packed_library_data_are_refused_before_the_bake(empty_scene,
     bpy.context.scene.collection.objects.link(linked.objects[0])
     plane = _plane_wearing(bpy, None)
     plane.data.materials.append(bpy.data.materials["LibMat"])
-    batch = empty_scene.chebdiff_addon.batch
+    batch = empty_scene.chebdiff_addon.bake.batch
     before = _materials(bpy)
     _refused(batch, capsys, ["bake", "--object", "Plane", *SMALL], f"--material 'LibMat' is linked from the library "
                                                                    f"{library}")
@@ -191,7 +191,7 @@ def test_a_failed_fit_to_scene_leaves_nothing_assigned(empty_scene, bpy_module, 
     """No camera to fit to: the bake fails, and the new material it had put on the plane is gone again."""
     bpy = bpy_module
     plane = _plane_wearing(bpy, None)
-    batch = empty_scene.chebdiff_addon.batch
+    batch = empty_scene.chebdiff_addon.bake.batch
     code = batch.main(["bake", "--object", "Plane", "--fit-scene", *SMALL])
     err = capsys.readouterr().err
     assert code == 1 and "chebdiff: error: " in err, err
@@ -209,7 +209,7 @@ def test_a_read_only_blend_is_refused_before_the_bake_with_save(empty_scene, bpy
         pytest.skip("root cannot make a file read-only here (no chattr +i)")
     content = path.read_bytes()
     try:
-        _refused(empty_scene.chebdiff_addon.batch, capsys, ["bake", "--object", "Plane", *SMALL, "--save"],
+        _refused(empty_scene.chebdiff_addon.bake.batch, capsys, ["bake", "--object", "Plane", *SMALL, "--save"],
                  f"--save {path}: the file is read-only")
     finally:
         if immutable:
@@ -228,7 +228,7 @@ def test_a_damaged_blend_is_refused_with_exit_2(extension_zip, scene_file, tmp_p
 
 def test_an_object_without_material_gets_a_new_one_not_another_objects(empty_scene, bpy_module, capsys):
     bpy = bpy_module
-    batch = empty_scene.chebdiff_addon.batch
+    batch = empty_scene.chebdiff_addon.bake.batch
     dressed = _plane_wearing(bpy, None)
     assert batch.main(["bake", "--object", "Plane", *SMALL]) == 0, capsys.readouterr().err
     skin = dressed.active_material

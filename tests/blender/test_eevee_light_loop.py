@@ -63,7 +63,7 @@ def tables(extension):
 @pytest.fixture
 def loop_scene(empty_scene):
     """The empty scene, where EEVEE has the light loop (else the test is skipped)."""
-    if not empty_scene.chebdiff_addon.light_loop.available():
+    if not empty_scene.chebdiff_addon.shading.light_loop.available():
         pytest.skip("EEVEE's light-loop nodes (Light Accumulation, Shadow Raycast) exist from Blender 5.3")
     return empty_scene
 
@@ -161,7 +161,7 @@ def test_outputs_per_engine(empty_scene, bpy_module, tables):
     assert cycles_output.target == "ALL"
     assert cycles_output.inputs["Surface"].links[0].from_node == tree.nodes[owned["add"]]
     assert tree.nodes[owned["add"]].inputs[1].links[0].from_socket == group.outputs["Shader"]
-    if not pkg.chebdiff_addon.light_loop.available():
+    if not pkg.chebdiff_addon.shading.light_loop.available():
         assert "EEVEE Shader" not in group.outputs
         assert owned["eevee_output"] not in tree.nodes and owned["eevee_add"] not in tree.nodes
         return
@@ -175,15 +175,15 @@ def test_outputs_per_engine(empty_scene, bpy_module, tables):
     emission = tree.nodes.new("ShaderNodeEmission")
     tree.links.new(emission.outputs[0], tree.nodes[owned["add"]].inputs[0])
     bpy.context.view_layer.update()
-    pkg.chebdiff_addon.material_sync.sync_scene(bpy.context.scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(bpy.context.scene)
     assert eevee_add.inputs[0].links[0].from_node == emission
-    pkg.chebdiff_addon.material.refresh(material, force=True)
+    pkg.chebdiff_addon.shading.material.refresh(material, force=True)
     assert [n for n in tree.nodes if n.name.startswith(owned["eevee_output"])] == [eevee_output]
     assert eevee_add.inputs[1].links[0].from_socket == group.outputs["EEVEE Shader"]
     # Cycles' group is the node path alone, and the EEVEE output goes with the loop.
     bpy.context.scene.render.engine = "CYCLES"
     bpy.context.view_layer.update()
-    pkg.chebdiff_addon.material_sync.sync_scene(bpy.context.scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(bpy.context.scene)
     assert "EEVEE Shader" not in group.outputs
     assert owned["eevee_output"] not in tree.nodes and owned["eevee_add"] not in tree.nodes
     assert "ShaderNodeLightAccumulation" not in {node.bl_idname for node in diffraction_tree(material).nodes}

@@ -44,8 +44,11 @@ def test_manifest_fields():
 def test_zip_contents(extension_zip):
     names = zipfile.ZipFile(extension_zip).namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
-    for module in ("properties", "operators", "panels", "bake_job", "table_images", "batch"):
-        assert f"chebdiff_addon/{module}.py" in names
+    modules = sorted(path.relative_to(ROOT).as_posix() for path in (ROOT / "chebdiff_addon").rglob("*.py"))
+    assert "chebdiff_addon/shading/material.py" in modules and "chebdiff_addon/ui/panels.py" in modules
+    assert not set(modules) - set(names), "add-on modules missing from the zip"
+    shaders = sorted(path.relative_to(ROOT).as_posix() for path in (ROOT / "shaders").rglob("*.*"))
+    assert "shaders/osl/chebdiff.h" in shaders and not set(shaders) - set(names)
     assert "precompute/chebyshev.py" in names and "precompute/scene_domain.py" in names
     for name in names:
         assert not name.startswith(("tests/", "scripts/", "docs/", "benchmarks/", "studies/", "analysis/", ".venv",
@@ -59,7 +62,9 @@ def test_installed_and_enabled(extension, bpy_module):
     assert ADDON_MODULE in bpy.context.preferences.addons
     assert _registered(bpy) == list(OUR_CLASSES)
     assert hasattr(bpy.types.Material, "chebdiff") and hasattr(bpy.types.Scene, "chebdiff")
-    assert extension.chebdiff_addon.batch._handle is not None  # the "chebdiff" CLI command
+    assert extension.chebdiff_addon.bake.batch._handle is not None  # the "chebdiff" CLI command
+    shader_dir = extension.chebdiff_addon.shading.osl_group.SHADER_DIR  # found from the installed module's path
+    assert (shader_dir / "chebdiff.h").is_file() and Path(extension.__file__).parent in shader_dir.parents
 
 
 def test_disable_and_reenable(empty_scene, bpy_module):
@@ -76,7 +81,7 @@ def test_disable_and_reenable(empty_scene, bpy_module):
         assert _registered(bpy) == []
         assert not hasattr(bpy.types.Material, "chebdiff")
         assert not hasattr(bpy.types.Scene, "chebdiff")
-        assert sys.modules[ADDON_MODULE].chebdiff_addon.batch._handle is None
+        assert sys.modules[ADDON_MODULE].chebdiff_addon.bake.batch._handle is None
         menu = bpy.types.VIEW3D_MT_object._dyn_ui_initialize()
         assert not [f for f in menu if "chebdiff" in getattr(f, "__module__", "")]
     finally:

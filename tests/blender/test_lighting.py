@@ -111,7 +111,7 @@ def test_every_render_light_is_used_and_follows_the_scene(empty_scene, bpy_modul
               and n.bl_idname == "ShaderNodeGroup"}
     assert groups == {"chebdiff Area Light"}, groups
     # Beyond the limit the brightest at the object are used, and the material says how many are left out.
-    skin = pkg.chebdiff_addon.material
+    skin = pkg.chebdiff_addon.shading.material
     limit = pkg.chebdiff_addon.contract.MAX_LIGHTS
     for k in range(limit):
         add_light(bpy, "POINT", (0.2 * k, 0.0, 2.0), energy=100.0)
@@ -196,10 +196,10 @@ def test_one_light_per_sample_converges_to_every_light(empty_scene, bpy_module, 
     for case in ("point", "spot", "sun", "area"):
         kind, location, rotation, settings = POINT_LIKE[case]
         add_light(bpy, kind, location, rotation, **settings)
-    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     every = render_pixels(bpy, tmp_path / "every.exr")
     material.chebdiff.light_sampling = "ONE"
-    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     mixes = [n for n in diffraction_tree(material).nodes if n.bl_idname == "ShaderNodeMixShader"
              and n.inputs[0].is_linked and n.inputs[2].is_linked and not n.inputs[1].is_linked]
     assert len(mixes) == 4
@@ -390,10 +390,10 @@ def test_world_lights_the_skin(world, osl, empty_scene, bpy_module, tables, tmp_
         tree.links.new(gradient.outputs["Fac"], ramp.inputs[0])
         tree.links.new(ramp.outputs[0], background.inputs["Color"])
         background.inputs["Strength"].default_value = 2.0
-    capture = pkg.chebdiff_addon.world_light.ensure_capture(scene)
-    assert pkg.chebdiff_addon.world_light.source(scene)["kind"] == kinds[world]
+    capture = pkg.chebdiff_addon.shading.world_light.ensure_capture(scene)
+    assert pkg.chebdiff_addon.shading.world_light.source(scene)["kind"] == kinds[world]
     assert (capture is not None) == (world == "procedural")
-    pkg.chebdiff_addon.material.refresh(material, scene)
+    pkg.chebdiff_addon.shading.material.refresh(material, scene)
     assert any(n.name == "World Radiance 0" for n in diffraction_tree(material).nodes) == (world != "uniform")
     material.chebdiff.soft_samples = 2
     silence_base(material)
@@ -468,7 +468,7 @@ def test_a_world_changed_after_the_bake_reaches_the_skin(empty_scene, bpy_module
                      [math.sin(math.radians(120.0)), math.cos(math.radians(120.0)), 0.0], [0.0, 0.0, 1.0]])
     follows("rotated", lambda d: 2.0 * equirect_lookup(sky_pixels(window=5.0)[..., :3].astype(np.float64),
                                                        d @ turn.T))
-    assert pkg.chebdiff_addon.world_light.source(scene)["kind"] == "ENVIRONMENT"
+    assert pkg.chebdiff_addon.shading.world_light.source(scene)["kind"] == "ENVIRONMENT"
 
 
 @pytest.mark.parametrize("kind, osl", [("POINT", False), ("AREA", False), ("POINT", True)],
@@ -484,7 +484,7 @@ def test_sixteen_lights_of_visible_size_render_in_cycles(kind, osl, empty_scene,
     settings = {"shadow_soft_size": 0.2} if kind == "POINT" else {"size": 0.5}
     lamps = [add_light(bpy, kind, (math.cos(k), math.sin(k), 2.0), (0.2 * math.sin(k), 0.2 * math.cos(k), 0.0),
                        energy=10.0, **settings) for k in range(16)]
-    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     assert len(light_names(material)) == 16
     together = render_pixels(bpy, tmp_path / "all.exr")
     alone = []
@@ -492,7 +492,7 @@ def test_sixteen_lights_of_visible_size_render_in_cycles(kind, osl, empty_scene,
         for other in lamps:
             other.hide_render = other is not lamp
         bpy.context.view_layer.update()
-        pkg.chebdiff_addon.material_sync.sync_scene(scene)
+        pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
         alone.append(render_pixels(bpy, tmp_path / f"{lamp.name}.exr"))
     print(f"16 {kind.lower()} lights: max {together.max():.3g}; two alone: {alone[0].max():.3g}, {alone[1].max():.3g}")
     assert together.max() > 0.0 and np.isfinite(together).all()
@@ -514,7 +514,7 @@ def _shadow_renders(bpy, pkg, tables, tmp_path, kind: str, osl: bool, size: int)
         bpy.context.view_layer.update()
         material.chebdiff.soft_samples = 1
         scene.cycles.samples = 64
-    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     lit_skin = render_pixels(bpy, tmp_path / "lit.exr")
     # A cube six pixels wide, 1 m up the light's direction from the brightest pixel's point.
     points, _, _, hit = pixel_geometry(size)
@@ -540,7 +540,7 @@ def test_shadows_where_a_principled_surface_is_shadowed(kind, osl, empty_scene, 
     with OSL (its own traced rays) and, on Blender 5.2+, in Cycles' SVM (Raycast nodes)."""
     bpy = bpy_module
     pkg = empty_scene
-    if not osl and not pkg.chebdiff_addon.diffraction_group.has_raycast():
+    if not osl and not pkg.chebdiff_addon.shading.diffraction_group.has_raycast():
         pytest.skip(f"Blender {bpy.app.version_string} has no Raycast node: Cycles without OSL is unshadowed")
     size = 32
     material, lit_skin, shadowed_skin, diffuse, hit = _shadow_renders(bpy, pkg, tables, tmp_path, kind, osl, size)
@@ -568,10 +568,10 @@ def test_cycles_without_raycast_builds_no_shadow_rays(empty_scene, bpy_module, t
     pkg = empty_scene
     material, _, _ = build_scene(bpy, pkg, tables, "CYCLES", size=8)
     rays = [n for n in diffraction_tree(material).nodes if n.bl_idname == "ShaderNodeRaycast"]
-    assert bool(rays) == pkg.chebdiff_addon.diffraction_group.has_raycast()
+    assert bool(rays) == pkg.chebdiff_addon.shading.diffraction_group.has_raycast()
     assert bool(rays) == (tuple(bpy.app.version) >= (5, 2, 0))
     bpy.context.scene.render.engine = eevee_engine(bpy)
-    pkg.chebdiff_addon.material_sync.sync_scene(bpy.context.scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(bpy.context.scene)
     assert not [n for n in diffraction_tree(material).nodes if n.bl_idname == "ShaderNodeRaycast"]
 
 
@@ -639,7 +639,7 @@ def test_the_emission_pass_is_the_term(engine, empty_scene, bpy_module, tables, 
     silence_base(material)
     term = render_pixels(bpy, tmp_path / "term.exr")
     material.node_tree.nodes["chebdiff Base"].inputs["Base Color"].default_value = (0.5, 0.5, 0.5, 1.0)
-    if engine == "eevee" and pkg.chebdiff_addon.light_loop.available():
+    if engine == "eevee" and pkg.chebdiff_addon.shading.light_loop.available():
         bpy.context.view_layer.use_pass_glossy_direct = True
         bpy.context.view_layer.use_pass_glossy_color = True
         show_pass(bpy, "Glossy Direct")
@@ -695,7 +695,7 @@ def test_the_floor_beside_the_skin_is_no_noisier_than_beside_principled(empty_sc
     scene.camera = camera
     skin = bpy.data.materials.new("Skin")
     sphere.data.materials.append(skin)
-    pkg.chebdiff_addon.bake_job.apply_tables(skin, tables)
+    pkg.chebdiff_addon.bake.bake_job.apply_tables(skin, tables)
     with_skin = floor_noise(bpy, tmp_path / "skin.exr")
     plain = skin.copy()  # the skin's own Principled base, straight to the output
     plain.node_tree.links.new(plain.node_tree.nodes["chebdiff Base"].outputs[0],

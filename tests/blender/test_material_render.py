@@ -179,7 +179,7 @@ def build_scene(bpy, pkg, tables, engine: str, osl: bool = False, size: int = SI
     s.f0 = 0.04
     s.orientation_deg = ORIENTATION_DEG
     s.base_color = (0.0, 0.0, 0.0)
-    pkg.chebdiff_addon.bake_job.apply_tables(material, tables)
+    pkg.chebdiff_addon.bake.bake_job.apply_tables(material, tables)
     s.L = L_USED
     silence_base(material)
     return material, camera, sun
@@ -375,7 +375,7 @@ def test_screen_matches_specification(empty_scene, bpy_module, tables, tmp_path)
     build_scene(bpy, pkg, tables, "CYCLES", size=SIZE)  # render settings, world; the skin plane is hidden below
     bpy.data.objects["Plane"].hide_render = True
     skin = bpy.data.materials["Skin"]
-    screen_mod = pkg.chebdiff_addon.screen
+    screen_mod = pkg.chebdiff_addon.shading.screen
     patch, beam, screen, material = screen_mod.make_lab_setup(
         scene, skin, incidence_deg=15.0, screen_height=1.0, screen_size=3.0, strength=STRENGTH, L=L_USED)
     patch.rotation_euler = (0.05, -0.1, 0.4)

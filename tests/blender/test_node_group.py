@@ -82,7 +82,7 @@ def luminance_against_glossy(bpy, pkg, tmp_path, f0: float, samples: int):
     rendered with the plane's skin, then with :func:`schlick_glossy` of ``f0`` in its place."""
     scene = bpy.context.scene
     scene.cycles.samples = samples
-    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     skin = render_pixels(bpy, tmp_path / "skin.exr")
     bpy.data.objects["Plane"].data.materials[0] = schlick_glossy(bpy, f0)
     glossy = render_pixels(bpy, tmp_path / "glossy.exr")
@@ -154,7 +154,7 @@ def test_user_nodes_survive_every_rebuild(empty_scene, bpy_module, tables):
     rebuild the group's inside; the artist's nodes, links and values stay."""
     bpy = bpy_module
     pkg = empty_scene
-    sync = pkg.chebdiff_addon.material_sync.sync_scene
+    sync = pkg.chebdiff_addon.shading.material_sync.sync_scene
     material, _, _ = build_scene(bpy, pkg, tables, "CYCLES", size=8)
     add_user_nodes(material)
     before = user_state(material)
@@ -167,7 +167,7 @@ def test_user_nodes_survive_every_rebuild(empty_scene, bpy_module, tables):
         light["obj"] = add_light(bpy, "POINT", (1.0, 0.5, 2.0), shadow_soft_size=0.0)
 
     actions = [
-        ("re-bake", lambda: pkg.chebdiff_addon.bake_job.apply_tables(material, tables)),
+        ("re-bake", lambda: pkg.chebdiff_addon.bake.bake_job.apply_tables(material, tables)),
         ("L 2", lambda: setattr(material.chebdiff, "L", 2)),
         ("OSL on", lambda: setattr(scene.cycles, "shading_system", True)),
         ("OSL off", lambda: setattr(scene.cycles, "shading_system", False)),
@@ -207,7 +207,7 @@ def test_add_diffraction_to_an_existing_material(empty_scene, bpy_module, tables
     bpy.context.view_layer.objects.active = plane
     before = {(link.from_node.name, link.to_node.name, link.to_socket.identifier) for link in tree.links}
     assert bpy.ops.chebdiff.add_to_material(material=own.name, bake=False) == {"FINISHED"}
-    pkg.chebdiff_addon.bake_job.apply_tables(own, tables)
+    pkg.chebdiff_addon.bake.bake_job.apply_tables(own, tables)
     own.chebdiff.strength, own.chebdiff.f0 = material.chebdiff.strength, material.chebdiff.f0
     own.chebdiff.orientation_deg, own.chebdiff.L = material.chebdiff.orientation_deg, material.chebdiff.L
     after = {(link.from_node.name, link.to_node.name, link.to_socket.identifier) for link in tree.links}
@@ -224,7 +224,7 @@ def test_two_materials_share_one_table_set(empty_scene, bpy_module, tables, tmp_
     then it gets its own group and the original renders as before."""
     bpy = bpy_module
     pkg = empty_scene
-    skin = pkg.chebdiff_addon.material
+    skin = pkg.chebdiff_addon.shading.material
     material, _, _ = build_scene(bpy, pkg, tables, "CYCLES", size=8)
     original = render_pixels(bpy, tmp_path / "original.exr")
     copy = material.copy()
@@ -235,9 +235,9 @@ def test_two_materials_share_one_table_set(empty_scene, bpy_module, tables, tmp_
     twin.location.z = -50.0  # out of view
     bpy.context.scene.collection.objects.link(twin)
     bpy.context.view_layer.update()
-    pkg.chebdiff_addon.material_sync.sync_scene(bpy.context.scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(bpy.context.scene)
     assert skin.group_node(copy).node_tree == skin.group_node(material).node_tree
-    records = pkg.chebdiff_addon.table_images.tables_record
+    records = pkg.chebdiff_addon.shading.table_images.tables_record
     assert records(copy) == records(material)
     copy.chebdiff.L = 2
     assert skin.group_node(copy).node_tree != skin.group_node(material).node_tree
@@ -279,7 +279,7 @@ def test_rotated_uv_islands_are_warned_about(empty_scene, bpy_module):
     """A grid unwrapped in one piece orients the structure consistently; Smart UV Project on a
     sphere (islands at many angles) turns it across its seams, and the check says so."""
     bpy = bpy_module
-    uv_check = empty_scene.chebdiff_addon.uv_check
+    uv_check = empty_scene.chebdiff_addon.ui.uv_check
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=12, y_subdivisions=12, size=2.0)
     grid = bpy.context.active_object
     assert uv_check.check_object(grid) == 0.0
@@ -336,7 +336,7 @@ def test_no_fireflies_under_a_white_world(engine, empty_scene, bpy_module, tmp_p
     if engine == "eevee":
         scene.render.engine = eevee_engine(bpy)
     scene.world.node_tree.nodes["Background"].inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     weights = rec709_luminance()
 
     def render(samples: int, name: str):

@@ -73,13 +73,13 @@ class _Context:
 
 def _draw(bpy, ext, material):
     log = []
-    ext.chebdiff_addon.panels.draw_diffraction(_Recorder(bpy, log), _Context(bpy), material)
+    ext.chebdiff_addon.ui.panels.draw_diffraction(_Recorder(bpy, log), _Context(bpy), material)
     return log
 
 
 def _draw_advanced(bpy, ext, material):
     log = []
-    ext.chebdiff_addon.panels.draw_advanced(_Recorder(bpy, log), _Context(bpy), material)
+    ext.chebdiff_addon.ui.panels.draw_advanced(_Recorder(bpy, log), _Context(bpy), material)
     return log
 
 
@@ -105,7 +105,7 @@ def test_panel_before_and_after_bake_and_fit(empty_scene, bpy_module):
     assert ("prop", "error_tolerance") in log and ("operator", "chebdiff.remove_skin") in log
     assert "Estimated error" in text and "of the brightest reflection" in text
     assert "Texture memory" in text and "Lit by 1 light of the scene" in text
-    eevee_shadows = ext.chebdiff_addon.light_loop.available()  # EEVEE (the factory engine) 5.3+
+    eevee_shadows = ext.chebdiff_addon.shading.light_loop.available()  # EEVEE (the factory engine) 5.3+
     assert ("Shadowed by EEVEE" in text) == eevee_shadows and ("Not shadowed here" in text) != eevee_shadows
     assert ("label", "µm") in log  # the unit beside the length, not in its name
     assert all(len(entry[1]) <= 70 for entry in log if entry[0] == "label"), "a warning longer than one short line"
@@ -113,7 +113,7 @@ def test_panel_before_and_after_bake_and_fit(empty_scene, bpy_module):
     assert "float32" in _texts(advanced) and "float16" in _texts(advanced)
     assert ("operator", "chebdiff.check_coverage") not in advanced  # all-angle tables: nothing to check
     scene.render.engine = 'CYCLES'
-    raycast = ext.chebdiff_addon.diffraction_group.has_raycast()  # Cycles 5.2+ shadows through Raycast nodes
+    raycast = ext.chebdiff_addon.shading.diffraction_group.has_raycast()  # Cycles 5.2+ shadows through Raycast nodes
     assert ("Not shadowed here" in _texts(_draw(bpy, ext, material))) != raycast  # Cycles without OSL
     scene.cycles.shading_system = True
     assert "Not shadowed here" not in _texts(_draw(bpy, ext, material))
@@ -197,7 +197,7 @@ def test_a_mesh_without_uvs_has_a_lasting_note(empty_scene, bpy_module):
 def test_tooltips_are_one_clean_line_and_every_group_socket_has_one(empty_scene, bpy_module):
     bpy = bpy_module
     ext = empty_scene
-    for cls in ext.chebdiff_addon.operators.CLASSES:
+    for cls in ext.chebdiff_addon.ui.operators.CLASSES:
         group, name = cls.bl_idname.split(".")
         description = getattr(getattr(bpy.ops, group), name).get_rna_type().description
         assert description and "\n" not in description and "  " not in description, cls.bl_idname
@@ -205,7 +205,8 @@ def test_tooltips_are_one_clean_line_and_every_group_socket_has_one(empty_scene,
     assert bpy.ops.chebdiff.add_to_material(material=material.name, bake=False) == {'FINISHED'}
     group = material.node_tree.nodes["chebdiff Diffraction"].node_tree
     sockets = [item for item in group.interface.items_tree if item.item_type == 'SOCKET' and item.in_out == 'INPUT']
-    assert [item.name for item in sockets] == [entry[0] for entry in ext.chebdiff_addon.diffraction_group.INPUTS]
+    group_inputs = ext.chebdiff_addon.shading.diffraction_group.INPUTS
+    assert [item.name for item in sockets] == [entry[0] for entry in group_inputs]
     assert all(item.description for item in sockets)
     panel_names = {prop.name for prop in bpy.types.Material.bl_rna.properties["chebdiff"].fixed_type.properties}
     assert {"Strength", "Reflectance", "Orientation"} <= panel_names & {item.name for item in sockets}

@@ -36,7 +36,7 @@ zip_path, out = sys.argv[1], sys.argv[2]
 result = bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
 assert result == {"FINISHED"}, result
 assert "bl_ext.user_default.chebdiff" in bpy.context.preferences.addons
-batch = importlib.import_module("bl_ext.user_default.chebdiff.chebdiff_addon.batch")
+batch = importlib.import_module("bl_ext.user_default.chebdiff.chebdiff_addon.bake.batch")
 bpy.ops.mesh.primitive_plane_add()
 bpy.context.active_object.name = "Plane"
 code = batch.main(["bake", "--object", "Plane", "--builtin", "--field-size", "64", "--resolution", "51",

@@ -151,7 +151,7 @@ def test_the_demo_emits_no_negative_light_in_either_engine(empty_scene, bpy_modu
     items = bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items.keys()
     for engine in ("CYCLES", "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in items else "BLENDER_EEVEE"):
         scene.render.engine = engine
-        empty_scene.chebdiff_addon.material_sync.sync_scene(scene)
+        empty_scene.chebdiff_addon.shading.material_sync.sync_scene(scene)
         scene.render.image_settings.file_format = "OPEN_EXR"
         scene.render.image_settings.color_depth = "32"
         scene.render.filepath = str(tmp_path / f"{engine}.exr")

@@ -82,7 +82,7 @@ def _fcurves(obj):
 
 
 def _analysis(ext):
-    return ext.chebdiff_addon.scene_analysis
+    return ext.chebdiff_addon.bake.scene_analysis
 
 
 def _pc(ext, name):
@@ -131,7 +131,7 @@ def test_analysis_matches_hand_computation(empty_scene, bpy_module):
 
 
 def test_pure_helpers(extension):
-    sa = extension.chebdiff_addon.scene_analysis
+    sa = extension.chebdiff_addon.bake.scene_analysis
     assert sa.frame_samples(1, 250, 24) == list(range(1, 251, 11))[:24]
     assert sa.frame_samples(1, 10, 24) == list(range(1, 11))
     assert sa.frame_samples(1, 10, 24, step=3) == [1, 4, 7, 10]
@@ -168,7 +168,7 @@ def test_fit_to_scene(empty_scene, bpy_module, fitted):
     assert fit["frame_start"] == 1 and fit["frame_end"] == 47 and fit["frame_step"] == 2
     assert fit["samples"] > 1000 and fit["cameras"] == ["Camera"] and fit["objects"] == ["Patch"]
     assert record["grid_extent"] == pytest.approx(fit["extent"]) and fit["extent"] < 2.0
-    tables = ext.chebdiff_addon.table_images.read_tables(material)
+    tables = ext.chebdiff_addon.shading.table_images.read_tables(material)
     width = tables.w_range[..., 1] - tables.w_range[..., 0]
     assert width.max() < 2.0 and fit["mean_w_width"] < 1.0
     # Fit picks the smallest L meeting the tolerance (precompute.errorbound.auto_L)
@@ -230,11 +230,11 @@ def test_scene_tables_match_reference_and_save(empty_scene, bpy_module, fitted):
     wi, wv = samples.wi[lit], samples.wv[lit]
     rng = np.random.default_rng(0)
     pick = rng.choice(len(wi), size=min(600, len(wi)), replace=False)
-    bake_job = ext.chebdiff_addon.bake_job
+    bake_job = ext.chebdiff_addon.bake.bake_job
     field, _ = bake_job.load_field(bake_job.settings_from_material(material))
     ref = reference_xyz(field.heights_um, field.pixel_size_um, wi[pick], wv[pick], spectral_weights("E"),
                         units="physical")
-    tables = ext.chebdiff_addon.table_images.read_tables(material)
+    tables = ext.chebdiff_addon.shading.table_images.read_tables(material)
     L = material.chebdiff.L
     error = relative_error(tables.evaluate(wi[pick], wv[pick], L), ref, reference_scale(ref))
     print(f"scene bake {tables.grid.size}², extent {tables.grid.extent:.2f}, L = {L}: p95 error vs BR "
@@ -270,10 +270,10 @@ def test_auto_L_toggle(empty_scene, bpy_module):
     s.error_tolerance = 1e-6 * errors[-1]  # unreachable: all tables, and a warning
     assert s.L == MAX_L and "no quality meets the tolerance" in s.last_warning
     auto_L = _pc(ext, "errorbound").auto_L
-    tables = ext.chebdiff_addon.table_images.read_tables(material)
+    tables = ext.chebdiff_addon.shading.table_images.read_tables(material)
     s.error_tolerance = errors[1] * 1.001  # (a float32 property)
     assert s.L == auto_L(tables, s.error_tolerance) == 2 and "no quality meets" not in s.last_warning
-    memory = ext.chebdiff_addon.bake_job.table_memory(json.loads(material["chebdiff_tables"]), 2)
+    memory = ext.chebdiff_addon.bake.bake_job.table_memory(json.loads(material["chebdiff_tables"]), 2)
     assert memory["float32"] == tables.nbytes(4, 2) and memory["float16"] == tables.nbytes(2, 2)
 
 
@@ -296,7 +296,7 @@ def test_eevee_material_has_no_osl_and_no_viewport_shader_in_background(empty_sc
     trees = [material.node_tree] + list(bpy.data.node_groups)
     assert not [n for tree in trees for n in tree.nodes if n.bl_idname == "ShaderNodeScript"]
     assert not [text for text in bpy.data.texts if text.name.startswith("chebdiff")]
-    viewport = ext.chebdiff_addon.viewport
+    viewport = ext.chebdiff_addon.shading.viewport
     scene.chebdiff.viewport_preview = True
     assert bpy.app.background and not viewport.is_active() and viewport._state.shader is None
 
@@ -414,7 +414,7 @@ def test_scene_domain_renders_like_the_evaluator(osl, empty_scene, bpy_module, t
 def test_batch_fit_scene(empty_scene, bpy_module, capsys):
     bpy = bpy_module
     scene, grid, material, sun, camera = _scene(bpy)
-    batch = empty_scene.chebdiff_addon.batch
+    batch = empty_scene.chebdiff_addon.bake.batch
     code = batch.main(["bake", "--object", "Patch", "--fit-scene", "--resolution", "51", "--max-L", "4",
                        "--tolerance", "0.05"])
     out = capsys.readouterr().out

@@ -102,7 +102,7 @@ def test_load_tables_during_a_running_bake_is_refused(empty_scene, bpy_module, t
     """Accepted before, and silently overwritten when the bake finished."""
     bpy = bpy_module
     ext = empty_scene
-    bake_job = ext.chebdiff_addon.bake_job
+    bake_job = ext.chebdiff_addon.bake.bake_job
     _, material = _baked_plane(bpy, "Skin")
     before = _state(bpy, material)
     job = bake_job.new_job(material)
@@ -126,7 +126,7 @@ def test_a_material_samples_its_tables_and_three_other_images(empty_scene, bpy_m
 
     bpy = bpy_module
     pc = _bad_input_pc(empty_scene)
-    table_images = empty_scene.chebdiff_addon.table_images
+    table_images = empty_scene.chebdiff_addon.shading.table_images
     L = table_images.GPU_SAMPLERS - table_images.OTHER_SAMPLERS
     tables = pc("taylor").bake_taylor(pc("procedural").finger_nanostructure(16, 0.05), L=L,
                                       grid=pc("texgrid").TexelGrid(5), units="physical")
@@ -134,7 +134,7 @@ def test_a_material_samples_its_tables_and_three_other_images(empty_scene, bpy_m
     material.chebdiff.L = L
     sun.data.angle = math.radians(10.0)  # a light of visible size: the BRDF's sampling images
     bpy.context.scene.world.node_tree.nodes["Background"].inputs[0].default_value = (0.2, 0.3, 0.5, 1.0)
-    empty_scene.chebdiff_addon.material.refresh(material, force=True, capture_world=True)
+    empty_scene.chebdiff_addon.shading.material.refresh(material, force=True, capture_world=True)
     sampled = _texture_images(material.node_tree)
     tables_sampled = {image for image in sampled if image.name.startswith("chebdiff.Skin.T")}
     assert len(tables_sampled) == L

@@ -74,7 +74,7 @@ def skin_scene(bpy, pkg, tables, path: str, size: int, world: float = 0.0):
     scene.camera = camera
     material = bpy.data.materials.new("Skin")
     plane.data.materials.append(material)
-    pkg.chebdiff_addon.bake_job.apply_tables(material, tables)
+    pkg.chebdiff_addon.bake.bake_job.apply_tables(material, tables)
     return material
 
 
@@ -120,9 +120,9 @@ def test_a_new_skin_reflects_the_specular_once(light, path, empty_scene, bpy_mod
         add_light(bpy, "AREA", (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), energy=4000.0, size=40.0)
     scene = bpy.context.scene
     scene.cycles.samples = 64 if light == "area" else 1024
-    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     skin = render_pixels(bpy, tmp_path / "skin.exr")
-    if not (path == "EEVEE" and pkg.chebdiff_addon.light_loop.available()):
+    if not (path == "EEVEE" and pkg.chebdiff_addon.shading.light_loop.available()):
         use_engine(scene, "NODES")  # EEVEE before 5.3: the term is lit by the add-on, as Cycles lights it
     plane = bpy.data.objects["Plane"]
     plane.data.materials[0] = dielectric(bpy, tuple(material.chebdiff.base_color))
@@ -195,14 +195,14 @@ def test_the_term_follows_the_bases_bump(osl, empty_scene, bpy_module, tables, t
     (x > 0) and not where it does not."""
     bpy = bpy_module
     pkg = empty_scene
-    skin_module = pkg.chebdiff_addon.material
+    skin_module = pkg.chebdiff_addon.shading.material
     build_scene(bpy, pkg, tables, "CYCLES", osl=osl, size=24)
     plane = bpy.data.objects["Plane"]
     artist = bumped_material(bpy)
     plane.data.materials[0] = artist
     bpy.context.view_layer.objects.active = plane
     assert bpy.ops.chebdiff.add_to_material(material=artist.name, bake=False) == {'FINISHED'}
-    pkg.chebdiff_addon.bake_job.apply_tables(artist, tables)
+    pkg.chebdiff_addon.bake.bake_job.apply_tables(artist, tables)
     tree = artist.node_tree
     group = tree.nodes["chebdiff Diffraction"]
     assert group.inputs["Normal"].links[0].from_node.name == "Scale Bump"
@@ -221,7 +221,7 @@ def test_the_term_follows_the_bases_bump(osl, empty_scene, bpy_module, tables, t
     # the base's normal changes later: a rebuild follows it; the artist's own link into the group stays
     other = tree.nodes.new("ShaderNodeNormalMap")
     tree.links.new(other.outputs["Normal"], tree.nodes["Artist BSDF"].inputs["Normal"])
-    pkg.chebdiff_addon.material_sync.sync_scene(bpy.context.scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(bpy.context.scene)
     assert group.inputs["Normal"].links[0].from_node == other
     mine = tree.nodes.new("ShaderNodeBump")
     tree.links.new(mine.outputs["Normal"], group.inputs["Normal"])
@@ -259,7 +259,7 @@ def test_remove_takes_out_only_what_the_addon_added(empty_scene, bpy_module, tab
     plane.select_set(True)
     before = tree_state(artist)
     assert bpy.ops.chebdiff.add_to_material(material=artist.name, bake=False) == {'FINISHED'}
-    pkg.chebdiff_addon.bake_job.apply_tables(artist, tables)
+    pkg.chebdiff_addon.bake.bake_job.apply_tables(artist, tables)
     assert [bsdf.inputs["Specular IOR Level"].default_value for bsdf in (tree.nodes["Artist BSDF"], second)] == [0, 0]
     assert tree.nodes["chebdiff Diffraction"].inputs["Normal"].links[0].from_node.name == "Scale Bump"
     images = [image.name for image in bpy.data.images if image.name.startswith("chebdiff.Artist.")]
@@ -268,7 +268,7 @@ def test_remove_takes_out_only_what_the_addon_added(empty_scene, bpy_module, tab
     assert plane.active_material == artist and artist.name in bpy.data.materials
     assert tree_state(artist) == before
     assert not any(name in bpy.data.images for name in images)
-    assert "chebdiff_tables" not in artist and not pkg.chebdiff_addon.material.is_skin(artist)
+    assert "chebdiff_tables" not in artist and not pkg.chebdiff_addon.shading.material.is_skin(artist)
     assert "chebdiff.Skin.T00" in bpy.data.images  # another material's tables stay
 
 
@@ -286,7 +286,7 @@ def test_remove_keeps_a_skin_the_artist_composed_on(empty_scene, bpy_module, tab
     noise = tree.nodes.new("ShaderNodeTexNoise")
     noise.name = "Scales"
     tree.links.new(noise.outputs["Color"], base.inputs["Base Color"])
-    assert not pkg.chebdiff_addon.material.is_untouched_skin(material)
+    assert not pkg.chebdiff_addon.shading.material.is_untouched_skin(material)
     assert bpy.ops.chebdiff.remove_skin() == {'FINISHED'}
     assert plane.active_material == material
     assert set(tree.nodes.keys()) == {"chebdiff Base", "chebdiff Output", "Scales"}
@@ -297,8 +297,8 @@ def test_remove_keeps_a_skin_the_artist_composed_on(empty_scene, bpy_module, tab
 
     untouched = bpy.data.materials.new("Untouched")
     plane.data.materials[0] = untouched
-    pkg.chebdiff_addon.bake_job.apply_tables(untouched, tables)
-    assert pkg.chebdiff_addon.material.is_untouched_skin(untouched)
+    pkg.chebdiff_addon.bake.bake_job.apply_tables(untouched, tables)
+    assert pkg.chebdiff_addon.shading.material.is_untouched_skin(untouched)
     assert bpy.ops.chebdiff.remove_skin() == {'FINISHED'}
     assert plane.active_material is None and "Untouched" not in bpy.data.materials
     assert not any(image.name.startswith("chebdiff.Untouched.") for image in bpy.data.images)
@@ -324,10 +324,10 @@ def test_a_value_typed_on_the_node_is_the_value_used(empty_scene, bpy_module, ta
     node.inputs["Reflectance"].default_value = 0.06
     node.inputs["Orientation"].default_value = np.radians(35.0)
     assert (s.strength, s.f0, s.orientation_deg) == pytest.approx((2.5, 0.06, 35.0))
-    pkg.chebdiff_addon.bake_job.apply_tables(material, tables)
+    pkg.chebdiff_addon.bake.bake_job.apply_tables(material, tables)
     s.L = 3
     bpy.context.scene.cycles.shading_system = True
-    pkg.chebdiff_addon.material_sync.sync_scene(bpy.context.scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(bpy.context.scene)
     node = material.node_tree.nodes["chebdiff Diffraction"]
     assert node.node_tree.get("chebdiff_group") and '"OSL"' in node.node_tree["chebdiff_group"]
     assert node.inputs["Strength"].default_value == pytest.approx(2.5)

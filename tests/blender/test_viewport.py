@@ -1,4 +1,4 @@
-"""chebdiff_addon/viewport.py in background Blender: registration, create info, mesh arrays, lights.
+"""chebdiff_addon/shading/viewport.py in background Blender: registration, create info, mesh arrays, lights.
 
 The GLSL it draws with (precompute/glsl.py) is run on moderngl by tests/test_glsl.py;
 here the Blender side of the preview: the installed extension's module in real bpy.
@@ -13,7 +13,7 @@ import pytest
 
 @pytest.fixture(scope="module")
 def bpy_viewport(extension, bpy_module):
-    return bpy_module, importlib.import_module(f"{extension.__name__}.chebdiff_addon.viewport")
+    return bpy_module, importlib.import_module(f"{extension.__name__}.chebdiff_addon.shading.viewport")
 
 
 def test_register_in_background_does_nothing(bpy_viewport):

@@ -23,8 +23,10 @@ import math
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
 
-from ..precompute import validation
-from . import bake_job, contract, field_notes, material as skin, viewport
+from ...precompute import validation
+from .. import contract
+from ..bake import bake_job, field_notes
+from ..shading import material as skin, viewport
 
 #: Base Color of a new skin: a snake's dark pigment (linear reflectance), under the diffraction colours.
 DEFAULT_PIGMENT = (0.008, 0.008, 0.008)

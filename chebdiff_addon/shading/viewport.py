@@ -44,7 +44,7 @@ import math
 import bpy
 import numpy as np
 
-from ..precompute.glsl import (
+from ...precompute.glsl import (
     DEFINES,
     FRAGMENT_OUTPUTS,
     INTERFACE,
@@ -60,7 +60,8 @@ from ..precompute.glsl import (
     table_layers,
     table_uniforms,
 )
-from . import colour, contract, lights, material as skin, table_images
+from .. import contract
+from . import colour, lights, material as skin, table_images
 from .mesh_arrays import mesh_arrays
 
 

@@ -28,7 +28,8 @@ import tempfile
 import bpy
 import numpy as np
 
-from . import contract, nodes
+from .. import contract
+from . import nodes
 
 #: Width × height of the capture: 1.4° per pixel, the width of a skin's specular lobe.
 CAPTURE_SIZE = (256, 128)

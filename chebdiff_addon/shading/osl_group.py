@@ -33,7 +33,7 @@ import bpy
 
 from . import colour, light_samples, lights, nodes, world_light
 
-SHADER_DIR = Path(__file__).resolve().parents[1] / "shaders" / "osl"
+SHADER_DIR = Path(__file__).resolve().parents[2] / "shaders" / "osl"
 HEADER = "chebdiff.h"
 #: Seeds of the random numbers: BRDF draw j hashes DRAW_SEED + DRAW_STRIDE·j (+ 0…4), light k's
 #: sample j hashes LIGHT_SEED + DRAW_STRIDE·k + j (+ 0.5).

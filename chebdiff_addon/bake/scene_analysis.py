@@ -36,10 +36,11 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..precompute.scene_domain import fit_scene_domain, scene_uvw
-from ..precompute.texgrid import TexelGrid, bilinear_lookup
-from . import contract, lights, material as skin, table_images
-from .mesh_arrays import mesh_arrays
+from ...precompute.scene_domain import fit_scene_domain, scene_uvw
+from ...precompute.texgrid import TexelGrid, bilinear_lookup
+from .. import contract
+from ..shading import lights, material as skin, table_images
+from ..shading.mesh_arrays import mesh_arrays
 
 DEFAULT_MAX_FRAMES = 24
 DEFAULT_MAX_VERTICES = 2000

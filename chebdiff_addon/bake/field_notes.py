@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 
-from ..precompute import heightfield as hf
+from ...precompute import heightfield as hf
 
 #: Height Range of a new material (µm): the Sunbeam snake's measured scales.
 DEFAULT_HEIGHT_UM = 0.44

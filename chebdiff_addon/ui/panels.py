@@ -12,17 +12,10 @@ from __future__ import annotations
 
 import bpy
 
-from . import (
-    bake_job,
-    contract,
-    diffraction_group,
-    field_notes,
-    light_loop,
-    material as skin,
-    scene_analysis,
-    table_images,
-    uv_check,
-)
+from .. import contract
+from ..bake import bake_job, field_notes, scene_analysis
+from ..shading import diffraction_group, light_loop, material as skin, table_images
+from . import uv_check
 
 
 def _progress(layout, fraction: float, text: str) -> None:

@@ -14,7 +14,7 @@ from collections import defaultdict
 
 import bpy
 
-from . import contract
+from .. import contract
 
 #: Socket types :meth:`Builder.exact` converts between.
 _CONVERTIBLE = ("VALUE", "VECTOR", "RGBA")

@@ -23,7 +23,8 @@ import math
 
 import bpy
 
-from . import contract, nodes
+from .. import contract
+from . import nodes
 
 POINT_GROUP = "chebdiff Lookup"
 #: The layout of the lookup groups' insides: a group of another layout is not reused.

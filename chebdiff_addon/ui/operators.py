@@ -29,19 +29,12 @@ import bpy
 from bpy.props import BoolProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from ..precompute.readers import SUPPORTED_EXTENSIONS
-from ..precompute.tablefile import TableFileError, load_tables
-from . import (
-    assignment,
-    bake_job,
-    contract,
-    field_notes,
-    material as skin,
-    scene_analysis,
-    screen,
-    table_images,
-    uv_check,
-)
+from ...precompute.readers import SUPPORTED_EXTENSIONS
+from ...precompute.tablefile import TableFileError, load_tables
+from .. import contract
+from ..bake import assignment, bake_job, field_notes, scene_analysis
+from ..shading import material as skin, screen, table_images
+from . import uv_check
 
 SHADEABLE_TYPES = {'MESH', 'CURVE', 'SURFACE', 'META', 'FONT'}
 

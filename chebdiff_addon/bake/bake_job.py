@@ -24,13 +24,14 @@ import bpy
 # Only what registering needs is imported here: the bake code (SciPy through
 # precompute.gridspectrum, colour-science through precompute.spectra) loads when a bake,
 # a file load or a report needs it (tests/blender/test_scene_fit.py checks sys.modules).
-from ..precompute import heightfield as hf, validation
-from ..precompute.errorbound import auto_L, estimate_error_by_L
-from ..precompute.procedural import builtin_field
-from ..precompute.readers import FileUnits, file_units, load_heightfield
-from ..precompute.tables import Tables
-from ..precompute.texgrid import TexelGrid
-from . import field_notes, material as skin, nodes, scene_analysis, table_images
+from ...precompute import heightfield as hf, validation
+from ...precompute.errorbound import auto_L, estimate_error_by_L
+from ...precompute.procedural import builtin_field
+from ...precompute.readers import FileUnits, file_units, load_heightfield
+from ...precompute.tables import Tables
+from ...precompute.texgrid import TexelGrid
+from ..shading import material as skin, nodes, table_images
+from . import field_notes, scene_analysis
 
 MAX_CHEBYSHEV_L = validation.MAX_TABLES["chebyshev"]
 CONVERGENCE_TOL = 1e-6  # precompute.chebyshev.DEFAULT_TOL
@@ -259,11 +260,11 @@ def compute_tables(settings: BakeSettings, field: hf.HeightField,
     grid = TexelGrid.from_size(settings.resolution)
     tiles = settings.tiles or "auto"
     if settings.method == 'TAYLOR':
-        from ..precompute.taylor import bake_taylor
+        from ...precompute.taylor import bake_taylor
 
         return bake_taylor(field, L=settings.max_L, grid=grid, illuminant=settings.illuminant, units=UNITS,
                            progress=progress, cancelled=cancelled, tiles=tiles)
-    from ..precompute.chebyshev import bake_chebyshev
+    from ...precompute.chebyshev import bake_chebyshev
 
     if settings.domain == 'SCENE':
         fit = settings.scene_fit
@@ -318,7 +319,7 @@ class BakeJob:
         return self._cancel.is_set()
 
     def run(self) -> None:
-        from ..precompute.gridspectrum import BakeCancelled
+        from ...precompute.gridspectrum import BakeCancelled
 
         self.state = 'RUNNING'
         self.started = time.perf_counter()

@@ -30,7 +30,8 @@ import math
 
 import bpy
 
-from . import contract, nodes, table_lookup
+from .. import contract
+from . import nodes, table_lookup
 
 #: The diffraction group's output the EEVEE Material Output takes (Blender 5.3+ only).
 OUTPUT = "EEVEE Shader"

@@ -8,7 +8,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..precompute.working_space import luminance_weights, xyz_to_working_matrix
+from ...precompute.working_space import luminance_weights, xyz_to_working_matrix
 
 
 def scene_working_space() -> str:

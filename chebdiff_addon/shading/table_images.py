@@ -26,10 +26,10 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..precompute import importance
-from ..precompute.tables import Tables
-from ..precompute.texgrid import TexelGrid
-from . import contract
+from ...precompute import importance
+from ...precompute.tables import Tables
+from ...precompute.texgrid import TexelGrid
+from .. import contract
 
 FORMAT_VERSION = 2
 #: Longest datablock name Blender 4.2 keeps (MAX_ID_NAME − 2, in UTF-8 bytes); longer ones are cut.

@@ -39,7 +39,8 @@ import math
 
 import bpy
 
-from . import colour, contract, light_loop, light_samples, lights, nodes, osl_group, scales, table_lookup, world_light
+from .. import contract
+from . import colour, light_loop, light_samples, lights, nodes, osl_group, scales, table_lookup, world_light
 
 INPUTS = [
     ("Normal", "NodeSocketVector", (0.0, 0.0, 0.0),

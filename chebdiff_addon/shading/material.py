@@ -26,7 +26,8 @@ import math
 
 import bpy
 
-from . import contract, diffraction_group, light_loop, lights, nodes, table_images, table_lookup, world_light
+from .. import contract
+from . import diffraction_group, light_loop, lights, nodes, table_images, table_lookup, world_light
 
 #: Owned node names (contract.OWNED_NODES).
 GROUP_NODE = contract.OWNED_NODES["group"]

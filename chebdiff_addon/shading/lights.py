@@ -22,7 +22,8 @@ import math
 
 import numpy as np
 
-from . import contract, nodes
+from .. import contract
+from . import nodes
 
 LIGHT_TYPES = ("POINT", "SUN", "SPOT", "AREA")
 #: A light whose angular radius seen from the object stays below this (radians) is

@@ -20,7 +20,8 @@ import math
 
 import bpy
 
-from . import colour, contract, diffraction_group, lights, nodes, table_images, table_lookup
+from .. import contract
+from . import colour, diffraction_group, lights, nodes, table_images, table_lookup
 
 SCREEN_MATERIAL = "Diffraction Screen"
 FRAME_GROUP = "chebdiff Screen Frame"

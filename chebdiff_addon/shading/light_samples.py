@@ -33,7 +33,8 @@ from __future__ import annotations
 
 import math
 
-from . import contract, nodes
+from .. import contract
+from . import nodes
 
 SUN_GROUP = "chebdiff Sun Light"
 SPHERE_GROUP = "chebdiff Sphere Light"

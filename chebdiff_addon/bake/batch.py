@@ -2,7 +2,7 @@
 
 Registered with ``bpy.utils.register_cli_command("chebdiff", ...)`` (Blender 4.2+) when
 the add-on is enabled; also callable directly as ``main([...])`` (returns the exit code),
-e.g. ``bl_ext.user_default.chebdiff.chebdiff_addon.batch.main(["bake", "--object", "Plane"])``.
+e.g. ``bl_ext.user_default.chebdiff.chebdiff_addon.bake.batch.main(["bake", "--object", "Plane"])``.
 Progress lines go to stdout, errors to stderr with a non-zero exit code: 2 for bad input, refused
 before anything changes (every flag goes through the rules of :mod:`precompute.validation`, as the
 command line's and the operators' do; nothing clamps a value into a property's range; an unknown
@@ -21,9 +21,10 @@ from types import SimpleNamespace
 
 import bpy
 
-from ..precompute import validation
-from ..precompute.validation import InputError
-from . import assignment, bake_job, material as skin, table_images
+from ...precompute import validation
+from ...precompute.validation import InputError
+from ..shading import material as skin, table_images
+from . import assignment, bake_job
 
 PROG = "blender -b FILE.blend -c chebdiff"
 EXIT_FAILED = 1
