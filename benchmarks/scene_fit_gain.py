@@ -76,7 +76,7 @@ def main(argv=None) -> int:
     sub = lambda name: make_demo_blend.submodule(pkg, name)  # noqa: E731
     from analysis import scene_gain
 
-    analysis, bake_job = sub("chebdiff_addon.bake.scene_analysis"), sub("chebdiff_addon.bake.bake_job")
+    analysis, bake_settings = sub("chebdiff_addon.bake.scene_analysis"), sub("chebdiff_addon.bake.bake_settings")
     scene_domain = sub("precompute.scene_domain")
     bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()))
     scene = bpy.data.scenes[args.scene]
@@ -103,7 +103,7 @@ def main(argv=None) -> int:
           f"max |u|,|v| = {max(np.abs(u).max(), np.abs(v).max()):.3f}, w ∈ [{w.min():.3f}, {w.max():.3f}]; "
           f"error at {len(pick)} pairs of frames {between[0]}…{between[-1]}", flush=True)
 
-    field, _ = bake_job.load_field(bake_job.settings_from_material(material))
+    field, _ = bake_settings.load_field(bake_settings.settings_from_material(material))
     sizes = tuple(int(x) for x in args.sizes.split(","))
     gain = scene_gain.measure_scene_gain(field, samples.wi[samples.lit], samples.wv[samples.lit],
                                            full_resolution=args.full_resolution, sizes=sizes, max_L=args.max_L,

@@ -6,7 +6,7 @@ module below registers its own classes (or handlers) and is unregistered in reve
 from __future__ import annotations
 
 from . import handlers
-from .bake import bake_job, batch, scene_analysis
+from .bake import bake_worker, batch, scene_analysis
 from .shading import viewport
 from .ui import operators, panels, properties
 
@@ -20,7 +20,7 @@ def register():
 
 
 def unregister():
-    for job in list(bake_job.ACTIVE_JOBS.values()):
+    for job in list(bake_worker.ACTIVE_JOBS.values()):
         job.cancel()
     scene_analysis.cancel_pending_check()
     for module in reversed(MODULES):

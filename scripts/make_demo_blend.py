@@ -271,9 +271,9 @@ def build_snake_scene(pkg, scene, resolution: int, max_L: int, L: int, field_siz
     s.max_L = max_L
     s.resolution = resolution
     if bake:
-        bake_job = submodule(pkg, "chebdiff_addon.bake.bake_job")
+        bake_results = submodule(pkg, "chebdiff_addon.bake.bake_results")
         start = time.perf_counter()
-        level, message = bake_job.bake_material(material)
+        level, message = bake_results.bake_material(material)
         print(f"make_demo_blend: {message} ({time.perf_counter() - start:.1f} s)", flush=True)
         if level == "ERROR":
             raise RuntimeError(message)

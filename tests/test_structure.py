@@ -232,8 +232,8 @@ def test_imports_resolve_relative_and_function_level_imports():
         Import("precompute.tables", True), Import("precompute.texgrid", True),
         Import("chebdiff_addon.material", True), Import("chebdiff_addon.table_images", True),
         Import("chebdiff_addon.nodes", False)}
-    inside_init = _imports(ADDON, ast.parse("from . import bake_job\n"), {"chebdiff_addon.bake_job"}, {ADDON})
-    assert inside_init == {Import("chebdiff_addon.bake_job", True)}
+    inside_init = _imports(ADDON, ast.parse("from .bake import batch\n"), {"chebdiff_addon.bake.batch"}, {ADDON})
+    assert inside_init == {Import("chebdiff_addon.bake.batch", True)}
 
 
 def test_cycle_finder_finds_a_cycle():

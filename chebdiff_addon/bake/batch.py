@@ -24,7 +24,7 @@ import bpy
 from ...precompute import validation
 from ...precompute.validation import InputError
 from ..shading import material as skin, table_images
-from . import assignment, bake_job
+from . import assignment, bake_results, bake_settings, bake_worker
 
 PROG = "blender -b FILE.blend -c chebdiff"
 EXIT_FAILED = 1
@@ -70,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--object", required=True, metavar="NAME", help="object to bake for")
     bake.add_argument("--material", metavar="NAME",
                       help="material to bake, which must exist unless --new-material is given (default: the "
-                           f"object's active material, else a new '{bake_job.DEFAULT_MATERIAL_NAME}')")
+                           f"object's active material, else a new '{bake_results.DEFAULT_MATERIAL_NAME}')")
     bake.add_argument("--new-material", action="store_true",
                       help="create the material named by --material when the file has none of that name")
     bake.add_argument("--heightfield", metavar="FILE", help="height-field file (default: the material's setting)")
@@ -164,8 +164,8 @@ def _changes(current: dict, args) -> dict:
             changes.update(illuminant='FILE', illuminant_path=os.path.abspath(args.illuminant))
     if args.fit_scene:
         changes.update(method='CHEBYSHEV', domain='SCENE')
-        if args.max_L is None and current["max_L"] > bake_job.MAX_CHEBYSHEV_L:
-            changes["max_L"] = bake_job.MAX_CHEBYSHEV_L
+        if args.max_L is None and current["max_L"] > bake_settings.MAX_CHEBYSHEV_L:
+            changes["max_L"] = bake_settings.MAX_CHEBYSHEV_L
     if args.auto_L:
         changes["auto_L"] = True
     values = {**current, **changes}
@@ -179,8 +179,8 @@ def _changes(current: dict, args) -> dict:
         else:  # -L alone bakes at least L tables
             changes["max_L"] = values["max_L"] = max(values["max_L"], validation.check_max_L(args.L, method, "-L"))
         changes["L"] = validation.check_L(args.L, method, values["max_L"], "-L")
-    names = {**bake_job.LABELS, **{key: FLAGS[key] for key in changes if key in FLAGS}}
-    bake_job.check_settings(bake_job.bake_settings(SimpleNamespace(**values)), names)
+    names = {**bake_settings.LABELS, **{key: FLAGS[key] for key in changes if key in FLAGS}}
+    bake_settings.check_settings(bake_settings.snapshot(SimpleNamespace(**values)), names)
     _check_limits(changes)
     return changes
 
@@ -191,7 +191,7 @@ def _override_units(values: dict, args) -> dict:
     changes = {"override_units": True}
     if not values["override_units"]:
         try:
-            units = bake_job.cached_file_units(bpy.path.abspath(values["filepath"]))
+            units = bake_settings.cached_file_units(bpy.path.abspath(values["filepath"]))
         except InputError:
             return changes  # check_settings names the file
         if args.pixel_size_um is None and units.pixel_size_um is not None:
@@ -320,11 +320,11 @@ def bake_command(args) -> int:
         material = _find_material(obj, args)
         target = _save_target(args)
         changes = _changes(_current(material), args)
-    except (InputError, bake_job.BakeError) as exc:
+    except (InputError, bake_settings.BakeError) as exc:
         return _refuse(str(exc))
     created = material is None
     if created:
-        material = bpy.data.materials.new(args.material or bake_job.DEFAULT_MATERIAL_NAME)
+        material = bpy.data.materials.new(args.material or bake_results.DEFAULT_MATERIAL_NAME)
     slots = assignment.slots_of([obj])
     if not _wears(obj, material):
         skin.assign_material(obj, material)
@@ -334,7 +334,7 @@ def bake_command(args) -> int:
     print(f"chebdiff: baking {s.method.lower()} tables for {obj.name!r} / {material.name!r}: "
           f"max_L {s.max_L}, resolution {s.resolution}, "
           f"{'file ' + s.filepath if s.source == 'FILE' else 'built-in field'}", flush=True)
-    level, message = bake_job.bake_material(material, progress=bake_job.stdout_progress("", steps=20),
+    level, message = bake_results.bake_material(material, progress=bake_worker.stdout_progress("", steps=20),
                                             pick_L=bool(args.fit_scene and args.L is None))
     if level == 'ERROR':
         _assign(material, previous)

@@ -1,4 +1,4 @@
-"""Operators (thin: the logic lives in :mod:`.bake_job` and :mod:`.table_images`).
+"""Operators (thin: the logic lives in :mod:`..bake` and :mod:`..shading`).
 
 - ``chebdiff.import_heightfield``: choose a height-field file (sets source = FILE).
 - ``chebdiff.bake``: bake the tables. Interactive: modal, a worker thread computes,
@@ -32,9 +32,9 @@ from bpy_extras.io_utils import ImportHelper
 from ...precompute.readers import SUPPORTED_EXTENSIONS
 from ...precompute.tablefile import TableFileError, load_tables
 from .. import contract
-from ..bake import assignment, bake_job, field_notes, scene_analysis
+from ..bake import assignment, bake_results, bake_settings, bake_worker, field_notes, scene_analysis
 from ..shading import material as skin, screen, table_images
-from . import uv_check
+from . import bake_text, uv_check
 
 SHADEABLE_TYPES = {'MESH', 'CURVE', 'SURFACE', 'META', 'FONT'}
 
@@ -95,17 +95,17 @@ class CHEBDIFF_OT_import_heightfield(bpy.types.Operator, ImportHelper):
         settings = material.chebdiff
         units = ""
         if self.check:
-            candidate = bake_job.BakeSettings(source='FILE', filepath=path, override_units=settings.override_units,
+            candidate = bake_settings.BakeSettings(source='FILE', filepath=path, override_units=settings.override_units,
                                               pixel_size_um=settings.pixel_size_um, height_um=settings.height_um)
             try:
-                field, messages = bake_job.load_field(candidate)
-            except bake_job.BakeError as exc:
+                field, messages = bake_settings.load_field(candidate)
+            except bake_settings.BakeError as exc:
                 settings.last_error = str(exc)
                 self.report({'ERROR'}, str(exc))
                 return {'CANCELLED'}
             for message in messages:
                 self.report({'WARNING'}, message)
-            units = bake_job.units_text(bake_job.cached_file_units(path), settings.override_units) + "; "
+            units = bake_text.units_text(bake_settings.cached_file_units(path), settings.override_units) + "; "
         settings.filepath = self.filepath
         settings.source = 'FILE'
         settings.last_error = ""
@@ -146,7 +146,7 @@ class _ModalBake:
     def _start_modal(self, context, job):
         self.material = job.material_name
         self._job = job
-        bake_job.ACTIVE_JOBS[job.material_name] = job
+        bake_worker.ACTIVE_JOBS[job.material_name] = job
         job.start()
         wm = context.window_manager
         wm.progress_begin(0, 100)
@@ -182,7 +182,7 @@ class _ModalBake:
         wm.progress_end()
         self._status(context, None)
         job = self._job
-        level, message = bake_job.finish_job(bake_job.find_material(job), job)
+        level, message = bake_results.finish_job(bake_worker.find_material(job), job)
         self.report({level}, message)
         redraw_panels(context)
         return {'CANCELLED'} if level == 'ERROR' or job.state == 'CANCELLED' else {'FINISHED'}
@@ -191,14 +191,14 @@ class _ModalBake:
         if self._job is not None:
             self._job.cancel()
             self._job.join(5.0)
-            bake_job.ACTIVE_JOBS.pop(self._job.material_name, None)
+            bake_worker.ACTIVE_JOBS.pop(self._job.material_name, None)
         if self._timer is not None:
             context.window_manager.event_timer_remove(self._timer)
             context.window_manager.progress_end()
 
 
 def _sync_progress(material):
-    return bake_job.stdout_progress(f"bake {material.name}: ", steps=10)
+    return bake_worker.stdout_progress(f"bake {material.name}: ", steps=10)
 
 
 class CHEBDIFF_OT_bake(_ModalBake, bpy.types.Operator):
@@ -221,10 +221,10 @@ class CHEBDIFF_OT_bake(_ModalBake, bpy.types.Operator):
         material = self._material(context)
         if material is None:
             return {'CANCELLED'}
-        if material.name in bake_job.ACTIVE_JOBS:
+        if material.name in bake_worker.ACTIVE_JOBS:
             self.report({'ERROR'}, f"a bake of {material.name!r} is already running")
             return {'CANCELLED'}
-        level, message = bake_job.bake_material(material, progress=_sync_progress(material), scene=context.scene)
+        level, message = bake_results.bake_material(material, progress=_sync_progress(material), scene=context.scene)
         self.report({level}, message)
         return {'CANCELLED'} if level == 'ERROR' else {'FINISHED'}
 
@@ -234,12 +234,12 @@ class CHEBDIFF_OT_bake(_ModalBake, bpy.types.Operator):
         material = self._material(context)
         if material is None:
             return {'CANCELLED'}
-        if material.name in bake_job.ACTIVE_JOBS:
+        if material.name in bake_worker.ACTIVE_JOBS:
             self.report({'ERROR'}, f"a bake of {material.name!r} is already running")
             return {'CANCELLED'}
         try:
-            job = bake_job.new_job(material, context.scene)
-        except bake_job.BakeError as exc:
+            job = bake_worker.new_job(material, context.scene)
+        except bake_settings.BakeError as exc:
             material.chebdiff.last_error = str(exc)
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
@@ -261,21 +261,20 @@ sharper colours), then use the lowest Quality that meets the error tolerance"""
         if material is None:
             self.report({'ERROR'}, "no material to fit (select an object wearing a Diffraction Skin)")
             return None, None
-        if material.name in bake_job.ACTIVE_JOBS:
+        if material.name in bake_worker.ACTIVE_JOBS:
             self.report({'ERROR'}, f"a bake of {material.name!r} is already running")
             return None, None
         s = material.chebdiff
-        previous = (s.method, s.max_L, s.domain)
-        if s.method != 'CHEBYSHEV':
-            s.method = 'CHEBYSHEV'
-            self.report({'INFO'}, "scene-fitted tables are Chebyshev tables: method set to Chebyshev")
-        if s.max_L > bake_job.MAX_CHEBYSHEV_L:
-            s.max_L = bake_job.MAX_CHEBYSHEV_L
-        s.domain = 'SCENE'
         try:
-            job = bake_job.new_job(material, context.scene)
-        except bake_job.BakeError as exc:
-            s.method, s.max_L, s.domain = previous
+            with bake_settings.restored_on_error(s, ("method", "max_L", "domain")):
+                if s.method != 'CHEBYSHEV':
+                    s.method = 'CHEBYSHEV'
+                    self.report({'INFO'}, "scene-fitted tables are Chebyshev tables: method set to Chebyshev")
+                if s.max_L > bake_settings.MAX_CHEBYSHEV_L:
+                    s.max_L = bake_settings.MAX_CHEBYSHEV_L
+                s.domain = 'SCENE'
+                job = bake_worker.new_job(material, context.scene)
+        except bake_settings.BakeError as exc:
             s.last_error = str(exc)
             self.report({'ERROR'}, str(exc))
             return material, None
@@ -292,7 +291,7 @@ sharper colours), then use the lowest Quality that meets the error tolerance"""
             return {'CANCELLED'}
         job.on_progress = _sync_progress(material)
         job.run()
-        level, message = bake_job.finish_job(bake_job.find_material(job), job)
+        level, message = bake_results.finish_job(bake_worker.find_material(job), job)
         if level != 'ERROR':
             message += f"; L = {material.chebdiff.L}"
         self.report({level}, message)
@@ -383,7 +382,7 @@ class CHEBDIFF_OT_cancel_bake(bpy.types.Operator):
 
     def execute(self, context):
         material = target_material(context, self.material)
-        job = bake_job.ACTIVE_JOBS.get(material.name) if material is not None else None
+        job = bake_worker.ACTIVE_JOBS.get(material.name) if material is not None else None
         if job is None:
             self.report({'WARNING'}, "no bake is running")
             return {'CANCELLED'}
@@ -399,7 +398,7 @@ class CHEBDIFF_OT_apply_skin(bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     material: StringProperty(name="Material", description="Material to use (created if missing)",
-                             default=bake_job.DEFAULT_MATERIAL_NAME)
+                             default=bake_results.DEFAULT_MATERIAL_NAME)
     new_material: BoolProperty(name="New Material", description="Always create a new material", default=False)
     bake: BoolProperty(name="Bake", description="Bake the tables if the material has none", default=True)
 
@@ -412,13 +411,13 @@ class CHEBDIFF_OT_apply_skin(bpy.types.Operator):
         if not objects:
             self.report({'ERROR'}, "select a mesh (or curve, text, surface) object")
             return {'CANCELLED'}
-        name = self.material or bake_job.DEFAULT_MATERIAL_NAME
+        name = self.material or bake_results.DEFAULT_MATERIAL_NAME
         material = None if self.new_material else bpy.data.materials.get(name)
         if material is None:
             material = bpy.data.materials.new(name)
             skin.new_skin_tree(material)
         else:
-            bake_job.ensure_skin(material)  # Blender's default nodes only: the ready layout; else added to
+            bake_results.ensure_skin(material)  # Blender's default nodes only: the ready layout; else added to
         for obj in objects:
             skin.assign_material(obj, material)
         return _finish_skin(self, context, material, objects, self.bake)
@@ -437,7 +436,7 @@ def _finish_skin(op, context, material, objects, bake: bool):
         op.report({'INFO'}, f"{material.name!r} on {names} (not baked yet: it renders no diffraction)")
         return {'FINISHED'}
     if bpy.app.background or context.window is None:
-        level, message = bake_job.bake_material(material, scene=context.scene)
+        level, message = bake_results.bake_material(material, scene=context.scene)
         op.report({level}, f"{material.name!r} on {names}: {message}")
         return {'CANCELLED'} if level == 'ERROR' else {'FINISHED'}
     bpy.ops.chebdiff.bake('INVOKE_DEFAULT', material=material.name)
@@ -487,20 +486,20 @@ class CHEBDIFF_OT_load_tables(bpy.types.Operator, ImportHelper):
         if material is None and not objects:
             self.report({'ERROR'}, f"{path}: no material or object to load the tables onto")
             return {'CANCELLED'}
-        if material is not None and bake_job.running_job(material) is not None:
+        if material is not None and bake_worker.running_job(material) is not None:
             return self._refuse(material, f"{path}: a bake of {material.name!r} is running and would replace "
                                           f"these tables when it finishes; cancel it or wait")
         slots, created = assignment.slots_of(objects), None
         try:
             tables = load_tables(path)  # the whole file checked before anything changes
             if material is None:  # a new material: never another object's
-                material = created = bpy.data.materials.new(bake_job.DEFAULT_MATERIAL_NAME)
+                material = created = bpy.data.materials.new(bake_results.DEFAULT_MATERIAL_NAME)
                 for obj in objects:
                     skin.assign_material(obj, material)
-            bake_job.apply_tables(material, tables)  # every image computed before the first one changes
+            bake_results.apply_tables(material, tables)  # every image computed before the first one changes
         except Exception as exc:  # never leave Blender in a bad state over a file
             assignment.restore(slots, created)
-            known = isinstance(exc, (TableFileError, bake_job.BakeError, ValueError))
+            known = isinstance(exc, (TableFileError, bake_settings.BakeError, ValueError))
             reason = str(exc) if known else f"cannot use these tables ({type(exc).__name__}: {exc})"
             return self._refuse(None if created else material,
                                 reason if reason.startswith(path) else f"{path}: {reason}")
@@ -545,7 +544,7 @@ nodes, links and values stay"""
                 material = slot.material
                 if material is None or not (skin.is_skin(material) or contract.TABLES_PROPERTY in material):
                     continue
-                if material.name in bake_job.ACTIVE_JOBS:
+                if material.name in bake_worker.ACTIVE_JOBS:
                     self.report({'WARNING'}, f"{material.name!r} is baking: cancel the bake first")
                     continue
                 if skin.is_untouched_skin(material):  # nothing of the artist's in it: the material goes

@@ -13,9 +13,9 @@ from __future__ import annotations
 import bpy
 
 from .. import contract
-from ..bake import bake_job, field_notes, scene_analysis
+from ..bake import bake_worker, field_notes, scene_analysis
 from ..shading import diffraction_group, light_loop, material as skin, table_images
-from . import uv_check
+from . import bake_text, uv_check
 
 
 def _progress(layout, fraction: float, text: str) -> None:
@@ -46,7 +46,7 @@ def draw_nanostructure(layout, s, material) -> None:
         row = box.row(align=True)
         row.prop(s, "filepath", text="")
         row.operator("chebdiff.import_heightfield", text="", icon='FILEBROWSER').material = material.name
-        info = bake_job.file_units_text(s)  # which scales come from the file, which from the settings
+        info = bake_text.file_units_text(s)  # which scales come from the file, which from the settings
         if info:
             _note(box, info, 'DRIVER_DISTANCE')
         preset = field_notes.skin_preset(s.filepath)
@@ -55,7 +55,7 @@ def draw_nanostructure(layout, s, material) -> None:
                          icon='PRESET').material = material.name
         box.prop(s, "override_units")
         col = box.column(align=True)
-        for prop, applies in zip(("pixel_size_um", "height_um"), bake_job.settings_in_use(s), strict=True):
+        for prop, applies in zip(("pixel_size_um", "height_um"), bake_text.settings_in_use(s), strict=True):
             row = col.column(align=True)
             row.enabled = applies
             _unit_row(row, s, prop, "µm")
@@ -143,9 +143,9 @@ def draw_quality(layout, s, material, record, running: bool) -> None:
     box.prop(s, "resolution")
     if record is not None:
         L = max(1, min(s.L, int(record.get("L", s.L))))
-        memory = bake_job.table_memory(record, L)
-        box.label(text=f"Texture memory {bake_job.format_bytes(memory['images'])}", icon='MEMORY')
-    job = bake_job.ACTIVE_JOBS.get(material.name)
+        memory = bake_worker.table_memory(record, L)
+        box.label(text=f"Texture memory {bake_text.format_bytes(memory['images'])}", icon='MEMORY')
+    job = bake_worker.ACTIVE_JOBS.get(material.name)
     row = box.row(align=True)
     if job is not None:
         _progress(row, job.fraction, f"Baking {job.fraction * 100:.0f}%  {job.message}")
@@ -183,7 +183,7 @@ def draw_diffraction(layout, context, material) -> None:
         row.operator("chebdiff.add_to_material", icon='ADD').material = material.name
     draw_nanostructure(layout, s, material)
     draw_appearance(layout, context, s, material)
-    draw_quality(layout, s, material, record, material.name in bake_job.ACTIVE_JOBS)
+    draw_quality(layout, s, material, record, material.name in bake_worker.ACTIVE_JOBS)
     if scene_settings is not None:
         layout.prop(scene_settings, "viewport_preview", icon='HIDE_OFF')
     row = layout.row()
@@ -209,13 +209,13 @@ def draw_advanced(layout, context, material) -> None:
             width_um, height_um = tiles["size_um"]
             col.label(text=f"Averaged over {tiles['count']} patches of {width_um:.3g} × {height_um:.3g} µm")
         L = max(1, min(s.L, int(record.get("L", s.L))))
-        memory = bake_job.table_memory(record, L)
-        col.label(text=f"Table data: {bake_job.format_bytes(memory['float32'])} float32, "
-                       f"{bake_job.format_bytes(memory['float16'])} float16")
+        memory = bake_worker.table_memory(record, L)
+        col.label(text=f"Table data: {bake_text.format_bytes(memory['float32'])} float32, "
+                       f"{bake_text.format_bytes(memory['float16'])} float16")
         if record.get("method") == "taylor" and record.get("meta", {}).get("digits_lost") is not None:
             col.label(text=f"The Taylor sum loses about {float(record['meta']['digits_lost']):.1f} digits "
                            "of precision")
-    draw_scene_fit(layout.box(), s, material, record, material.name in bake_job.ACTIVE_JOBS)
+    draw_scene_fit(layout.box(), s, material, record, material.name in bake_worker.ACTIVE_JOBS)
 
 
 def draw_scene_fit(box, s, material, record, running: bool) -> None:

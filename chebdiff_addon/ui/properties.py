@@ -25,7 +25,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProp
 
 from ...precompute import validation
 from .. import contract
-from ..bake import bake_job, field_notes
+from ..bake import bake_worker, field_notes
 from ..shading import material as skin, viewport
 
 #: Base Color of a new skin: a snake's dark pigment (linear reflectance), under the diffraction colours.
@@ -82,7 +82,7 @@ def _auto_L_update(self, context):
     if not self.auto_L or not _is_skin(self):
         return
     try:
-        bake_job.apply_auto_L(self.id_data)
+        bake_worker.apply_auto_L(self.id_data)
     except Exception as exc:
         print(f"chebdiff: Auto quality skipped: {exc}")
 
@@ -324,7 +324,7 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
                                     "sample (Cycles without Open Shading Language and EEVEE)")],
         default='ALL', update=_structure_update,
     )
-    # --- the last bake (written by bake_job on the main thread) ------------------------
+    # --- the last bake (written by bake_results on the main thread) ------------------------
     status: EnumProperty(
         name="Status", description="Outcome of the last bake",
         items=[('NONE', "Not Baked", "No tables yet"), ('DONE', "Baked", "The tables are in the file"),

@@ -375,7 +375,7 @@ def test_gsf_units_are_the_files_unless_overridden(empty_scene, bpy_module, inpu
     Override Units is on."""
     bpy = bpy_module
     ext = empty_scene
-    bake_job = ext.chebdiff_addon.bake.bake_job
+    bake_text = ext.chebdiff_addon.ui.bake_text
     path = inputs / "scan.gsf"
     with pytest.warns(UserWarning, match="too coarse for visible light"):  # as the bake reports it
         cli_field = _pc(ext, "readers").load_heightfield(path)
@@ -385,8 +385,8 @@ def test_gsf_units_are_the_files_unless_overridden(empty_scene, bpy_module, inpu
     s = material.chebdiff
     assert bpy.ops.chebdiff.import_heightfield(filepath=str(path), material="Skin") == {'FINISHED'}
     assert "From the file: 0.5 µm pixels, 0.245 µm range" in capfd.readouterr().out  # the operator's report
-    assert bake_job.file_units_text(s) == "From the file: 0.5 µm pixels, 0.245 µm range"
-    assert bake_job.settings_in_use(s) == (False, False)
+    assert bake_text.file_units_text(s) == "From the file: 0.5 µm pixels, 0.245 µm range"
+    assert bake_text.settings_in_use(s) == (False, False)
     text = _texts(_draw(bpy, ext, material))
     assert "From the file: 0.5 µm pixels, 0.245 µm range" in text
     assert bpy.ops.chebdiff.bake(material="Skin") == {'FINISHED'}
@@ -396,8 +396,8 @@ def test_gsf_units_are_the_files_unless_overridden(empty_scene, bpy_module, inpu
     assert meta["heightfield_sha256"] == cli_field.sha256()  # the very field the command line reads
 
     s.override_units = True
-    assert bake_job.file_units_text(s) == "Settings apply; the file has 0.5 µm pixels, 0.245 µm range"
-    assert bake_job.settings_in_use(s) == (True, True)
+    assert bake_text.file_units_text(s) == "Settings apply; the file has 0.5 µm pixels, 0.245 µm range"
+    assert bake_text.settings_in_use(s) == (True, True)
     assert bpy.ops.chebdiff.bake(material="Skin") == {'FINISHED'}
     meta = json.loads(material["chebdiff_tables"])["meta"]
     assert meta["pixel_size_um"] == pytest.approx(0.1) and meta["height_range_um"] == pytest.approx(0.44)
@@ -423,27 +423,27 @@ def test_batch_overrides_only_the_scale_it_is_given(empty_scene, bpy_module, inp
 ])
 def test_panel_says_which_scales_apply(name, text, in_use, empty_scene, bpy_module, inputs):
     bpy = bpy_module
-    bake_job = empty_scene.chebdiff_addon.bake.bake_job
+    bake_text = empty_scene.chebdiff_addon.ui.bake_text
     obj, material = _plane(bpy, source='FILE', filepath=str(inputs / name))
-    assert bake_job.file_units_text(material.chebdiff).startswith(text)
-    assert bake_job.settings_in_use(material.chebdiff) == in_use
+    assert bake_text.file_units_text(material.chebdiff).startswith(text)
+    assert bake_text.settings_in_use(material.chebdiff) == in_use
     log = _draw(bpy, empty_scene, material)
     assert ("prop", "override_units") in log and ("prop", "pixel_size_um") in log
     assert all(len(entry[1]) <= 70 for entry in log if entry[0] == "label")
 
 
 def test_file_units_are_read_once_per_file_version(empty_scene, bpy_module, inputs, tmp_path, monkeypatch):
-    bake_job = empty_scene.chebdiff_addon.bake.bake_job
+    bake_settings = empty_scene.chebdiff_addon.bake.bake_settings
     path = tmp_path / "scan.gsf"
     path.write_bytes((inputs / "scan.gsf").read_bytes())
     calls = []
-    real = bake_job.file_units
-    monkeypatch.setattr(bake_job, "file_units", lambda p: calls.append(p) or real(p))
+    real = bake_settings.file_units
+    monkeypatch.setattr(bake_settings, "file_units", lambda p: calls.append(p) or real(p))
     for _ in range(3):
-        bake_job.cached_file_units(str(path))
+        bake_settings.cached_file_units(str(path))
     assert len(calls) == 1
     write_gsf(path, np.zeros((32, 32)), 0.25e-6)  # another size: a new version even within the clock's tick
-    assert bake_job.cached_file_units(str(path)).pixel_size_um == pytest.approx(0.25) and len(calls) == 2
+    assert bake_settings.cached_file_units(str(path)).pixel_size_um == pytest.approx(0.25) and len(calls) == 2
 
 
 # --------------------------------------------------------------------------- the material
@@ -475,9 +475,10 @@ def test_missing_table_images_render_black_and_say_why(empty_scene, bpy_module, 
 
 def test_renaming_the_material_during_a_threaded_bake_keeps_the_result(empty_scene, bpy_module):
     bpy = bpy_module
-    bake_job = empty_scene.chebdiff_addon.bake.bake_job
+    bake_worker = empty_scene.chebdiff_addon.bake.bake_worker
+    bake_results = empty_scene.chebdiff_addon.bake.bake_results
     obj, material = _plane(bpy)
-    job = bake_job.new_job(material)
+    job = bake_worker.new_job(material)
     renamed = threading.Event()
     job.on_progress = lambda fraction, message: renamed.wait(30)  # the worker waits for the rename
     job.start()
@@ -485,12 +486,12 @@ def test_renaming_the_material_during_a_threaded_bake_keeps_the_result(empty_sce
     renamed.set()
     job.join(120)
     assert job.state == 'DONE'
-    level, message = bake_job.finish_job(bake_job.find_material(job), job)
+    level, message = bake_results.finish_job(bake_worker.find_material(job), job)
     assert level in ('INFO', 'WARNING') and "Renamed" in message, message
     record = json.loads(material["chebdiff_tables"])
     assert record["images"] == [f"chebdiff.Renamed.T{m:02d}" for m in range(MAX_L)]
     assert empty_scene.chebdiff_addon.shading.table_images.table_images(material) is not None
-    assert material.chebdiff.status == 'DONE' and bake_job.ACTIVE_JOBS == {}
+    assert material.chebdiff.status == 'DONE' and bake_worker.ACTIVE_JOBS == {}
 
 
 @pytest.mark.parametrize("count", [6, 18])

@@ -56,10 +56,11 @@ def _tree_snapshot(material):
 
 def _reference_tables(ext, material):
     """The same bake computed directly with the precompute code (deterministic)."""
-    bake_job = ext.chebdiff_addon.bake.bake_job
-    settings = bake_job.settings_from_material(material)
-    field, _ = bake_job.load_field(settings)
-    return bake_job.compute_tables(settings, field)
+    bake_settings = ext.chebdiff_addon.bake.bake_settings
+    bake_worker = ext.chebdiff_addon.bake.bake_worker
+    settings = bake_settings.settings_from_material(material)
+    field, _ = bake_settings.load_field(settings)
+    return bake_worker.compute_tables(settings, field)
 
 
 @pytest.fixture
@@ -156,47 +157,49 @@ def _cancel_after_first_progress(job):
 
 def test_cancelled_bake_keeps_previous_tables(empty_scene, bpy_module, baked):
     bpy = bpy_module
-    bake_job = empty_scene.chebdiff_addon.bake.bake_job
+    bake_worker = empty_scene.chebdiff_addon.bake.bake_worker
+    bake_results = empty_scene.chebdiff_addon.bake.bake_results
     obj, material = baked
     before = {name: _pixels(bpy.data.images[name]).copy() for name in _chebdiff_images(bpy)}
     tree_before = _tree_snapshot(material)
     record_before = material["chebdiff_tables"]
     material.chebdiff.resolution = 31  # what the cancelled bake would have written
     # the real worker function, run here, cancelled after its first progress callback
-    job = bake_job.new_job(material)
+    job = bake_worker.new_job(material)
     seen = _cancel_after_first_progress(job)
     job.run()
     assert job.state == 'CANCELLED' and len(seen) == 1 and job.tables is None
-    level, message = bake_job.finish_job(material, job)
+    level, message = bake_results.finish_job(material, job)
     assert level == 'WARNING' and "cancelled" in message
     # and the same on a worker thread, as the modal operator runs it
-    job = bake_job.new_job(material)
+    job = bake_worker.new_job(material)
     seen = _cancel_after_first_progress(job)
     job.start()
     assert isinstance(job._thread, threading.Thread)
     job.join(60)
     assert job.finished and job.state == 'CANCELLED'
-    bake_job.finish_job(material, job)
+    bake_results.finish_job(material, job)
     assert _chebdiff_images(bpy) == sorted(before)
     for name, pixels in before.items():
         np.testing.assert_array_equal(_pixels(bpy.data.images[name]), pixels)
     assert _tree_snapshot(material) == tree_before
     assert material["chebdiff_tables"] == record_before
     assert material.chebdiff.status == 'DONE' and "cancelled" in material.chebdiff.last_error
-    assert bake_job.ACTIVE_JOBS == {}
+    assert bake_worker.ACTIVE_JOBS == {}
 
 
 def test_threaded_bake_completes(empty_scene, bpy_module):
     bpy = bpy_module
-    bake_job = empty_scene.chebdiff_addon.bake.bake_job
+    bake_worker = empty_scene.chebdiff_addon.bake.bake_worker
+    bake_results = empty_scene.chebdiff_addon.bake.bake_results
     obj, material = _plane(bpy)
-    job = bake_job.new_job(material)
+    job = bake_worker.new_job(material)
     fractions = []
     job.on_progress = lambda f, m: fractions.append(f)
     job.start()
     job.join(120)
     assert job.state == 'DONE' and fractions and fractions[-1] == 1.0
-    level, message = bake_job.finish_job(material, job)
+    level, message = bake_results.finish_job(material, job)
     assert level in ('INFO', 'WARNING'), message
     assert _chebdiff_images(bpy) == _names("Skin", 2)
 

@@ -69,9 +69,10 @@ def test_batch_bake_and_save(extension_zip, scene_file, tmp_path, bpy_module, em
     assert material is not None and material.name == "Diffraction Skin"
     record = json.loads(material["chebdiff_tables"])
     assert record["L"] == 2 and record["grid_size"] == 51
-    bake_job = empty_scene.chebdiff_addon.bake.bake_job
-    settings = bake_job.settings_from_material(material)
-    reference = bake_job.compute_tables(settings, bake_job.load_field(settings)[0])
+    bake_settings = empty_scene.chebdiff_addon.bake.bake_settings
+    bake_worker = empty_scene.chebdiff_addon.bake.bake_worker
+    settings = bake_settings.settings_from_material(material)
+    reference = bake_worker.compute_tables(settings, bake_settings.load_field(settings)[0])
     for m in range(2):
         image = bpy.data.images[f"chebdiff.Diffraction Skin.T{m:02d}"]
         assert image.packed_file is not None and not image.use_half_precision

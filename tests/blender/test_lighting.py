@@ -695,7 +695,7 @@ def test_the_floor_beside_the_skin_is_no_noisier_than_beside_principled(empty_sc
     scene.camera = camera
     skin = bpy.data.materials.new("Skin")
     sphere.data.materials.append(skin)
-    pkg.chebdiff_addon.bake.bake_job.apply_tables(skin, tables)
+    pkg.chebdiff_addon.bake.bake_results.apply_tables(skin, tables)
     with_skin = floor_noise(bpy, tmp_path / "skin.exr")
     plain = skin.copy()  # the skin's own Principled base, straight to the output
     plain.node_tree.links.new(plain.node_tree.nodes["chebdiff Base"].outputs[0],

@@ -2,7 +2,7 @@
 
 A small finger-nanostructure field (64², 0.1 µm pixels) is baked in physical units at
 table resolution 51 with the extension's own precompute and stored with
-``bake_job.apply_tables`` (packed float images + metadata), which gives the material its
+``bake_results.apply_tables`` (packed float images + metadata), which gives the material its
 "Diffraction (chebdiff)" group; the scene's lights reach it automatically. A large plane
 under a sun is seen by a wide perspective camera (so that every pixel has its own ωv,
 across the specular peak and the first diffraction orders); each render is compared per
@@ -179,7 +179,7 @@ def build_scene(bpy, pkg, tables, engine: str, osl: bool = False, size: int = SI
     s.f0 = 0.04
     s.orientation_deg = ORIENTATION_DEG
     s.base_color = (0.0, 0.0, 0.0)
-    pkg.chebdiff_addon.bake.bake_job.apply_tables(material, tables)
+    pkg.chebdiff_addon.bake.bake_results.apply_tables(material, tables)
     s.L = L_USED
     silence_base(material)
     return material, camera, sun

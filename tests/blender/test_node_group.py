@@ -167,7 +167,7 @@ def test_user_nodes_survive_every_rebuild(empty_scene, bpy_module, tables):
         light["obj"] = add_light(bpy, "POINT", (1.0, 0.5, 2.0), shadow_soft_size=0.0)
 
     actions = [
-        ("re-bake", lambda: pkg.chebdiff_addon.bake.bake_job.apply_tables(material, tables)),
+        ("re-bake", lambda: pkg.chebdiff_addon.bake.bake_results.apply_tables(material, tables)),
         ("L 2", lambda: setattr(material.chebdiff, "L", 2)),
         ("OSL on", lambda: setattr(scene.cycles, "shading_system", True)),
         ("OSL off", lambda: setattr(scene.cycles, "shading_system", False)),
@@ -207,7 +207,7 @@ def test_add_diffraction_to_an_existing_material(empty_scene, bpy_module, tables
     bpy.context.view_layer.objects.active = plane
     before = {(link.from_node.name, link.to_node.name, link.to_socket.identifier) for link in tree.links}
     assert bpy.ops.chebdiff.add_to_material(material=own.name, bake=False) == {"FINISHED"}
-    pkg.chebdiff_addon.bake.bake_job.apply_tables(own, tables)
+    pkg.chebdiff_addon.bake.bake_results.apply_tables(own, tables)
     own.chebdiff.strength, own.chebdiff.f0 = material.chebdiff.strength, material.chebdiff.f0
     own.chebdiff.orientation_deg, own.chebdiff.L = material.chebdiff.orientation_deg, material.chebdiff.L
     after = {(link.from_node.name, link.to_node.name, link.to_socket.identifier) for link in tree.links}

@@ -230,8 +230,8 @@ def test_scene_tables_match_reference_and_save(empty_scene, bpy_module, fitted):
     wi, wv = samples.wi[lit], samples.wv[lit]
     rng = np.random.default_rng(0)
     pick = rng.choice(len(wi), size=min(600, len(wi)), replace=False)
-    bake_job = ext.chebdiff_addon.bake.bake_job
-    field, _ = bake_job.load_field(bake_job.settings_from_material(material))
+    bake_settings = ext.chebdiff_addon.bake.bake_settings
+    field, _ = bake_settings.load_field(bake_settings.settings_from_material(material))
     ref = reference_xyz(field.heights_um, field.pixel_size_um, wi[pick], wv[pick], spectral_weights("E"),
                         units="physical")
     tables = ext.chebdiff_addon.shading.table_images.read_tables(material)
@@ -273,7 +273,7 @@ def test_auto_L_toggle(empty_scene, bpy_module):
     tables = ext.chebdiff_addon.shading.table_images.read_tables(material)
     s.error_tolerance = errors[1] * 1.001  # (a float32 property)
     assert s.L == auto_L(tables, s.error_tolerance) == 2 and "no quality meets" not in s.last_warning
-    memory = ext.chebdiff_addon.bake.bake_job.table_memory(json.loads(material["chebdiff_tables"]), 2)
+    memory = ext.chebdiff_addon.bake.bake_worker.table_memory(json.loads(material["chebdiff_tables"]), 2)
     assert memory["float32"] == tables.nbytes(4, 2) and memory["float16"] == tables.nbytes(2, 2)
 
 

@@ -102,17 +102,17 @@ def test_load_tables_during_a_running_bake_is_refused(empty_scene, bpy_module, t
     """Accepted before, and silently overwritten when the bake finished."""
     bpy = bpy_module
     ext = empty_scene
-    bake_job = ext.chebdiff_addon.bake.bake_job
+    bake_worker = ext.chebdiff_addon.bake.bake_worker
     _, material = _baked_plane(bpy, "Skin")
     before = _state(bpy, material)
-    job = bake_job.new_job(material)
-    bake_job.ACTIVE_JOBS[job.material_name] = job
+    job = bake_worker.new_job(material)
+    bake_worker.ACTIVE_JOBS[job.material_name] = job
     material.name = "Skin renamed"  # the job is found by the material, not by its name
     try:
         with pytest.raises(RuntimeError, match="a bake of 'Skin renamed' is running and would replace these tables"):
             bpy.ops.chebdiff.load_tables(filepath=str(table_files / "good.exr"), material=material.name)
     finally:
-        bake_job.ACTIVE_JOBS.pop(job.material_name, None)
+        bake_worker.ACTIVE_JOBS.pop(job.material_name, None)
     material.name = "Skin"
     _assert_unchanged(bpy, material, before)
 

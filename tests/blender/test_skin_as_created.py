@@ -74,7 +74,7 @@ def skin_scene(bpy, pkg, tables, path: str, size: int, world: float = 0.0):
     scene.camera = camera
     material = bpy.data.materials.new("Skin")
     plane.data.materials.append(material)
-    pkg.chebdiff_addon.bake.bake_job.apply_tables(material, tables)
+    pkg.chebdiff_addon.bake.bake_results.apply_tables(material, tables)
     return material
 
 
@@ -202,7 +202,7 @@ def test_the_term_follows_the_bases_bump(osl, empty_scene, bpy_module, tables, t
     plane.data.materials[0] = artist
     bpy.context.view_layer.objects.active = plane
     assert bpy.ops.chebdiff.add_to_material(material=artist.name, bake=False) == {'FINISHED'}
-    pkg.chebdiff_addon.bake.bake_job.apply_tables(artist, tables)
+    pkg.chebdiff_addon.bake.bake_results.apply_tables(artist, tables)
     tree = artist.node_tree
     group = tree.nodes["chebdiff Diffraction"]
     assert group.inputs["Normal"].links[0].from_node.name == "Scale Bump"
@@ -259,7 +259,7 @@ def test_remove_takes_out_only_what_the_addon_added(empty_scene, bpy_module, tab
     plane.select_set(True)
     before = tree_state(artist)
     assert bpy.ops.chebdiff.add_to_material(material=artist.name, bake=False) == {'FINISHED'}
-    pkg.chebdiff_addon.bake.bake_job.apply_tables(artist, tables)
+    pkg.chebdiff_addon.bake.bake_results.apply_tables(artist, tables)
     assert [bsdf.inputs["Specular IOR Level"].default_value for bsdf in (tree.nodes["Artist BSDF"], second)] == [0, 0]
     assert tree.nodes["chebdiff Diffraction"].inputs["Normal"].links[0].from_node.name == "Scale Bump"
     images = [image.name for image in bpy.data.images if image.name.startswith("chebdiff.Artist.")]
@@ -297,7 +297,7 @@ def test_remove_keeps_a_skin_the_artist_composed_on(empty_scene, bpy_module, tab
 
     untouched = bpy.data.materials.new("Untouched")
     plane.data.materials[0] = untouched
-    pkg.chebdiff_addon.bake.bake_job.apply_tables(untouched, tables)
+    pkg.chebdiff_addon.bake.bake_results.apply_tables(untouched, tables)
     assert pkg.chebdiff_addon.shading.material.is_untouched_skin(untouched)
     assert bpy.ops.chebdiff.remove_skin() == {'FINISHED'}
     assert plane.active_material is None and "Untouched" not in bpy.data.materials
@@ -324,7 +324,7 @@ def test_a_value_typed_on_the_node_is_the_value_used(empty_scene, bpy_module, ta
     node.inputs["Reflectance"].default_value = 0.06
     node.inputs["Orientation"].default_value = np.radians(35.0)
     assert (s.strength, s.f0, s.orientation_deg) == pytest.approx((2.5, 0.06, 35.0))
-    pkg.chebdiff_addon.bake.bake_job.apply_tables(material, tables)
+    pkg.chebdiff_addon.bake.bake_results.apply_tables(material, tables)
     s.L = 3
     bpy.context.scene.cycles.shading_system = True
     pkg.chebdiff_addon.shading.material_sync.sync_scene(bpy.context.scene)
