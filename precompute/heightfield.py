@@ -63,14 +63,6 @@ def check_heights(heights: np.ndarray, source: str) -> None:
 
 
 
-def check_pixel_size_um(pixel_size_um: float, source: str) -> float:
-    """Return ``pixel_size_um`` as float; raise unless :func:`.validation.check_pixel_size_um` accepts it."""
-    try:
-        return validation.check_pixel_size_um(pixel_size_um)
-    except validation.InputError as exc:
-        raise HeightFieldError(f"{source}: {exc}") from None
-
-
 def centred_coordinates_um(nx: int, ny: int, pixel_size_um: float) -> tuple[np.ndarray, np.ndarray]:
     """``x_i = (i − Nx/2)·dx`` (shape (Nx,)) and ``y_j = (j − Ny/2)·dx`` (shape (Ny,)), in µm."""
     x = (np.arange(nx) - nx / 2.0) * pixel_size_um
@@ -109,7 +101,7 @@ class HeightField:
             validation.check_height_offset_um(float(heights.min()), float(heights.max()))
         except validation.InputError as exc:
             raise HeightFieldError(f"{source}: {exc}") from None
-        dx = check_pixel_size_um(self.pixel_size_um, source)
+        dx = validation.check_pixel_size_um(self.pixel_size_um, f"{source}: pixel size", HeightFieldError)
         heights.flags.writeable = False
         object.__setattr__(self, "heights_um", heights)
         object.__setattr__(self, "pixel_size_um", dx)
@@ -172,7 +164,7 @@ class HeightField:
         ``|u| ≤ 2``).
         """
         check_heights(self.heights_um, self.source)
-        check_pixel_size_um(self.pixel_size_um, self.source)
+        validation.check_pixel_size_um(self.pixel_size_um, f"{self.source}: pixel size", HeightFieldError)
         for message in plausibility_warnings(self.height_range_um, self.pixel_size_um,
                                              lambda_min_um, max_range_um):
             warnings.warn(f"{self.source}: {message}", HeightFieldWarning, stacklevel=2)

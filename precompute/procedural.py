@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .heightfield import HeightField, HeightFieldError, centred_coordinates_um, check_pixel_size_um, rescale_to_range
-from .validation import check_field_size_px, check_height_um
+from .heightfield import HeightField, HeightFieldError, centred_coordinates_um, rescale_to_range
+from .validation import check_field_size_px, check_height_um, check_pixel_size_um
 
 SizePx = int | tuple[int, int]
 
@@ -75,7 +75,7 @@ def sinusoidal_grating(size_px: SizePx, pixel_size_um: float,
     ``period_um`` that holds when ``Nx·dx`` is a multiple of d.
     """
     nx, ny = _parse_size_px(size_px)
-    dx = check_pixel_size_um(pixel_size_um, "sinusoidal_grating")
+    dx = check_pixel_size_um(pixel_size_um, "sinusoidal_grating: pixel size", HeightFieldError)
     d = _resolve_period_um(nx, dx, period_um, periods)
     if not (math.isfinite(amplitude_um) and amplitude_um >= 0):
         raise ValueError(f"amplitude_um must be finite and ≥ 0, got {amplitude_um!r}")
@@ -96,7 +96,7 @@ def blazed_grating(size_px: SizePx, pixel_size_um: float,
     throws its light towards −x.
     """
     nx, ny = _parse_size_px(size_px)
-    dx = check_pixel_size_um(pixel_size_um, "blazed_grating")
+    dx = check_pixel_size_um(pixel_size_um, "blazed_grating: pixel size", HeightFieldError)
     d = _resolve_period_um(nx, dx, period_um, periods)
     if not (math.isfinite(depth_um) and depth_um >= 0):
         raise ValueError(f"depth_um must be finite and ≥ 0, got {depth_um!r}")
@@ -145,7 +145,7 @@ def finger_nanostructure(size_px: SizePx = 256, pixel_size_um: float = 0.1,
     a few tens of milliseconds.
     """
     nx, ny = _parse_size_px(size_px)
-    dx = check_pixel_size_um(pixel_size_um, "finger_nanostructure")
+    dx = check_pixel_size_um(pixel_size_um, "finger_nanostructure: pixel size", HeightFieldError)
     if not (math.isfinite(ridge_spacing_um) and ridge_spacing_um > 0):
         raise ValueError(f"ridge_spacing_um must be > 0, got {ridge_spacing_um!r}")
     if not (math.isfinite(height_um) and height_um >= 0):
@@ -220,7 +220,7 @@ def random_field(size_px: SizePx, pixel_size_um: float, correlation_length_um: f
     RMS is exactly ``rms_height_um``. Deterministic for a ``seed``.
     """
     nx, ny = _parse_size_px(size_px)
-    dx = check_pixel_size_um(pixel_size_um, "random_field")
+    dx = check_pixel_size_um(pixel_size_um, "random_field: pixel size", HeightFieldError)
     if not (math.isfinite(correlation_length_um) and correlation_length_um > 0):
         raise ValueError(f"correlation_length_um must be > 0, got {correlation_length_um!r}")
     if not (math.isfinite(rms_height_um) and rms_height_um >= 0):
@@ -265,7 +265,7 @@ def quasirandom_field(size_px: SizePx, pixel_size_um: float, spacing_um: float =
     Deterministic for a ``seed``; NumPy only.
     """
     nx, ny = _parse_size_px(size_px)
-    dx = check_pixel_size_um(pixel_size_um, "quasirandom_field")
+    dx = check_pixel_size_um(pixel_size_um, "quasirandom_field: pixel size", HeightFieldError)
     for name, value in (("spacing_um", spacing_um), ("correlation_length_um", correlation_length_um),
                         ("bump_radius", bump_radius)):
         if not (math.isfinite(value) and value > 0):
@@ -368,4 +368,4 @@ def builtin_field(name: str, pixel_size_um: float = 0.1, size_px: SizePx = 256,
         height = entry.default_height_um if height_um is None else check_height_um(height_um)
     except ValueError as exc:  # validation's InputError, or a malformed size
         raise HeightFieldError(f"{source}: {exc}") from None
-    return entry.make(size_px, check_pixel_size_um(pixel_size_um, source), height)
+    return entry.make(size_px, check_pixel_size_um(pixel_size_um, f"{source}: pixel size", HeightFieldError), height)

@@ -63,12 +63,11 @@ from .heightfield import (
     HeightFieldError,
     HeightFieldWarning,
     check_heights,
-    check_pixel_size_um,
     rescale_to_range,
 )
 from .native import exr_call
 from .procedural import BUILTIN_PREFIX, builtin_field
-from .validation import InputError, check_field_memory, check_height_um
+from .validation import InputError, check_field_memory, check_height_um, check_pixel_size_um
 
 #: File extensions :func:`load_heightfield` reads (lower case, with the dot).
 SUPPORTED_EXTENSIONS: tuple[str, ...] = (
@@ -419,7 +418,7 @@ def load_heightfield(path: str | Path, pixel_size_um: float | None = None,
     path = Path(path)
     source = str(path)
     if pixel_size_um is not None:
-        pixel_size_um = check_pixel_size_um(pixel_size_um, source)
+        pixel_size_um = check_pixel_size_um(pixel_size_um, f"{source}: pixel size", HeightFieldError)
     try:
         height_um = check_height_um(height_um, "height_um")
     except InputError as exc:

@@ -90,14 +90,14 @@ BLEND_MAGIC = (b"BLENDER", b"\x1f\x8b", b"\x28\xb5\x2f\xfd")
 
 # --------------------------------------------------------------------------- numbers
 
-def _number(value, name: str) -> float:
+def _number(value, name: str, error: type[InputError] = InputError) -> float:
     """``value`` as a float (NaN and Inf included: the callers say why they are refused)."""
     if isinstance(value, bool):
-        raise InputError(f"{name} {value!r}: not a number")
+        raise error(f"{name} {value!r}: not a number")
     try:
         return float(value)
     except (TypeError, ValueError):
-        raise InputError(f"{name} {value!r}: not a number") from None
+        raise error(f"{name} {value!r}: not a number") from None
 
 
 def _whole(value, name: str) -> int:
@@ -109,18 +109,19 @@ def _whole(value, name: str) -> int:
     raise InputError(f"{name} {value!r}: not a whole number")
 
 
-def check_pixel_size_um(value, name: str = "pixel size") -> float:
-    """A height field's pixel size in µm: finite, within :data:`PIXEL_SIZE_RANGE_UM`."""
-    dx = _number(value, name)
+def check_pixel_size_um(value, name: str = "pixel size", error: type[InputError] = InputError) -> float:
+    """A height field's pixel size in µm: finite, within :data:`PIXEL_SIZE_RANGE_UM`. Raises ``error``, an
+    :class:`InputError` class (a height field's own checks pass :class:`~.heightfield.HeightFieldError`)."""
+    dx = _number(value, name, error)
     low, high = PIXEL_SIZE_RANGE_UM
     if not (math.isfinite(dx) and dx > 0):
-        raise InputError(f"{name} {dx:g} µm: a pixel size must be a positive, finite length; a nanostructure pixel "
-                         f"is 0.005–1 µm")
+        raise error(f"{name} {dx:g} µm: a pixel size must be a positive, finite length; a nanostructure pixel "
+                    f"is 0.005–1 µm")
     if not low <= dx <= high:
-        raise InputError(f"{name} {dx:g} µm: a pixel size must lie within {low:g}–{high:g} µm; a nanostructure pixel "
-                         f"is 0.005–1 µm "
-                         f"(below {low:g} µm a sample is smaller than an atom; above {high:g} µm no visible "
-                         f"diffraction is resolved)")
+        raise error(f"{name} {dx:g} µm: a pixel size must lie within {low:g}–{high:g} µm; a nanostructure pixel "
+                    f"is 0.005–1 µm "
+                    f"(below {low:g} µm a sample is smaller than an atom; above {high:g} µm no visible "
+                    f"diffraction is resolved)")
     return dx
 
 

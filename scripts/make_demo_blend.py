@@ -286,7 +286,7 @@ def build_lab_scene(pkg, lab, skin):
 
     configure_render(lab)
     lab.world = dim_world("Lab World", 0.005)
-    screen_module = submodule(pkg, "chebdiff_addon.shading.screen")
+    screen_module = submodule(pkg, "chebdiff_addon.shading.diffraction_screen")
     patch, beam, screen, material = screen_module.make_lab_setup(
         lab, skin, incidence_deg=20.0, screen_height=1.0, screen_size=3.0, strength=0.3, L=int(skin.chebdiff.L))
     beam.data.energy = 1.0

@@ -39,7 +39,7 @@ def main(argv=None) -> int:
     bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()))
     scene = bpy.data.scenes["Snake"]
     skin = bpy.data.objects["Snake"].data.materials[0]
-    make_demo_blend.submodule(pkg, "chebdiff_addon.shading.material").refresh(skin, scene)
+    make_demo_blend.submodule(pkg, "chebdiff_addon.shading.skin_material").refresh(skin, scene)
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 160, 120, 100
     out = Path(args.out).resolve()
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -13,7 +13,7 @@ from collections.abc import Callable
 import bpy
 
 from ...precompute.tables import Tables
-from ..shading import material as skin, nodes, table_images
+from ..shading import nodes, skin_material, table_images
 from .bake_settings import UNITS, BakeError
 from .bake_worker import ACTIVE_JOBS, BakeJob, apply_auto_L, error_by_L, find_material, new_job
 
@@ -23,15 +23,15 @@ DEFAULT_MATERIAL_NAME = "Diffraction Skin"
 def ensure_skin(material: bpy.types.Material) -> None:
     """Give ``material`` the diffraction group: the ready layout if it has no nodes of its own
     (a new material), else the group added to what it has."""
-    if skin.is_skin(material):
+    if skin_material.is_skin(material):
         return
     tree = nodes.material_tree(material)
     own = [n for n in tree.nodes if n.bl_idname not in {"ShaderNodeBsdfPrincipled", "ShaderNodeOutputMaterial"}]
     untouched = not own and not any(link.from_node.bl_idname != "ShaderNodeBsdfPrincipled" for link in tree.links)
     if untouched:
-        skin.new_skin_tree(material)
+        skin_material.new_skin_tree(material)
     else:
-        skin.insert_into_tree(material)
+        skin_material.insert_into_tree(material)
 
 
 def apply_tables(material: bpy.types.Material, tables: Tables, pick_L: bool | None = None) -> None:
@@ -60,7 +60,7 @@ def apply_tables(material: bpy.types.Material, tables: Tables, pick_L: bool | No
     if pick_L if pick_L is not None else s.auto_L:
         apply_auto_L(material, tables)
     ensure_skin(material)
-    skin.refresh(material, force=True, capture_world=True)
+    skin_material.refresh(material, force=True, capture_world=True)
 
 
 def finish_job(material: bpy.types.Material | None, job: BakeJob) -> tuple[str, str]:

@@ -23,7 +23,7 @@ import bpy
 
 from ...precompute import validation
 from ...precompute.validation import InputError
-from ..shading import material as skin, table_images
+from ..shading import skin_material, table_images
 from . import assignment, bake_results, bake_settings, bake_worker
 
 PROG = "blender -b FILE.blend -c chebdiff"
@@ -327,7 +327,7 @@ def bake_command(args) -> int:
         material = bpy.data.materials.new(args.material or bake_results.DEFAULT_MATERIAL_NAME)
     slots = assignment.slots_of([obj])
     if not _wears(obj, material):
-        skin.assign_material(obj, material)
+        skin_material.assign_material(obj, material)
     previous = _current(material)
     _assign(material, changes)
     s = material.chebdiff

@@ -2,7 +2,7 @@
 
 The analysis samples, on the main thread, the frames of the scene (every k-th frame,
 at most ``max_frames`` samples; ``scene.frame_set`` and the frame is restored after),
-the lights the render uses (:func:`.lights.render_lights`) and the objects wearing the material (their
+the lights the render uses (:func:`.light_data.render_lights`) and the objects wearing the material (their
 evaluated meshes through the depsgraph, at most ``max_vertices`` corners per object,
 the same corners every frame). For every sampled corner P, light and camera:
 
@@ -39,7 +39,7 @@ import numpy as np
 from ...precompute.scene_domain import fit_scene_domain, scene_uvw
 from ...precompute.texgrid import TexelGrid, bilinear_lookup
 from .. import contract
-from ..shading import lights, material as skin, table_images
+from ..shading import skin_material, table_images
 from ..shading.mesh_arrays import mesh_arrays
 
 DEFAULT_MAX_FRAMES = 24
@@ -224,8 +224,8 @@ class SceneAnalysisError(Exception):
 # Blender side (main thread)
 # ---------------------------------------------------------------------------
 
-def material_objects(scene, material) -> list:
-    """Objects of the scene that wear ``material`` and render."""
+def rendered_objects_wearing(scene, material) -> list:
+    """The scene's objects that wear ``material`` and render (shadeable, not hidden from the render), by name."""
     found = []
     for obj in scene.objects:
         if obj.type not in SHADEABLE or obj.hide_render:
@@ -233,12 +233,6 @@ def material_objects(scene, material) -> list:
         if any(slot.material == material for slot in obj.material_slots):
             found.append(obj)
     return sorted(found, key=lambda o: o.name)
-
-
-def material_lights(scene, material) -> list:
-    """The lights the material's diffraction group evaluates in ``scene``."""
-    return lights.used_lights(lights.render_lights(scene), [tuple(o.matrix_world.translation)
-                                                            for o in skin.material_objects(scene, material)])[0]
 
 
 def scene_cameras(scene) -> list:
@@ -330,10 +324,10 @@ def analyse_scene(scene, material, max_frames: int = DEFAULT_MAX_FRAMES, frame_s
                   max_vertices: int = DEFAULT_MAX_VERTICES, frustum: bool = True, frames=None) -> SceneSamples:
     """Sample the scene's direction pairs for ``material`` over its frame range (main thread)."""
     t0 = time.perf_counter()
-    objects = material_objects(scene, material)
+    objects = rendered_objects_wearing(scene, material)
     if not objects:
         raise SceneAnalysisError(f"no object in scene {scene.name!r} wears {material.name!r}")
-    light_objs = material_lights(scene, material)
+    light_objs = skin_material.material_lights(scene, material)[0]
     if not light_objs:
         raise SceneAnalysisError(f"scene {scene.name!r} has no lights that render (add a light, or unhide one)")
     if frames is None:
@@ -371,8 +365,8 @@ def analyse_scene(scene, material, max_frames: int = DEFAULT_MAX_FRAMES, frame_s
 def current_samples(scene, material, max_vertices: int = CHECK_MAX_VERTICES, frustum: bool = True) -> SceneSamples:
     """The direction pairs of the current frame only (no frame change)."""
     t0 = time.perf_counter()
-    objects = material_objects(scene, material)
-    light_objs = material_lights(scene, material)
+    objects = rendered_objects_wearing(scene, material)
+    light_objs = skin_material.material_lights(scene, material)[0]
     cameras = [scene.camera] if scene.camera is not None and scene.camera.type == 'CAMERA' else []
     if not objects or not light_objs or not cameras:
         empty = np.zeros((0, 3))

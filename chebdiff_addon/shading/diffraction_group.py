@@ -12,14 +12,14 @@ Interface (what artists connect; documented in the README):
   glossy rays, not by diffuse rays, never sampled as a light) and ``Colour`` (the same
   radiance as a colour). For compositing, the term is the render's Emission pass; the
   Colour output into an AOV Output also works, but in Cycles without OSL an AOV is compiled
-  in one piece, which more than a few lights of visible size overflow (see :class:`_Terms`);
+  in one piece, which more than a few lights of visible size overflow (see :class:`_Emissions`);
   built for EEVEE on Blender 5.3+ also ``EEVEE Shader`` (the term per light in EEVEE's light
   loop, shadowed, + the world's term: :mod:`.light_loop`), which an owned Material Output with
   target EEVEE renders.
 
-Inside, for each light the render uses (:func:`.lights.render_lights`, at most
+Inside, for each light the render uses (:func:`.light_data.render_lights`, at most
 ``contract.MAX_LIGHTS``): the light's driven data, one light-sample group per sample
-(:mod:`.light_samples`), the table lookup (:mod:`.table_lookup`) × the sample's irradiance,
+(:mod:`.light_groups`), the table lookup (:mod:`.table_lookup`) × the sample's irradiance,
 converted from XYZ to the working space and multiplied by the light's colour; the world's
 term through the BRDF's draws. Where Blender has the Raycast node (Cycles 5.2 and newer, SVM
 on every device) each light sample, each BRDF draw that meets a light and each world draw is
@@ -40,7 +40,7 @@ import math
 import bpy
 
 from .. import contract
-from . import colour, light_loop, light_samples, lights, nodes, osl_group, scales, table_lookup, world_light
+from . import colour_space, light_data, light_groups, light_loop, nodes, osl_group, scales, table_lookup, world_light
 
 INPUTS = [
     ("Normal", "NodeSocketVector", (0.0, 0.0, 0.0),
@@ -106,7 +106,7 @@ def visible(b: nodes.Builder, origin, ray):
 
 def xyz_group():
     """``chebdiff XYZ to RGB``: the file's XYZ (E) → working-space matrix as three dot products."""
-    matrix = colour.working_matrix()
+    matrix = colour_space.working_matrix()
     group = bpy.data.node_groups.get(XYZ_GROUP)
     if group is None:
         group = nodes.new_group(XYZ_GROUP, [("XYZ", "NodeSocketVector")], [("RGB", "NodeSocketVector")])
@@ -171,7 +171,7 @@ def _jitter(b: nodes.Builder, position, seed: float):
     return noise.outputs["Color"]
 
 
-class _Term:
+class _NodePathBuild:
     """The pieces one node-path build shares: frame, view, lookups, the BRDF's draws."""
 
     def __init__(self, b: nodes.Builder, gin, scale: scales.Variation, tables: dict, mode: str, pairs: int,
@@ -246,8 +246,8 @@ def capped_throughput(b: nodes.Builder, xyz, density):
     return b.vmath("SCALE", xyz, scale=scale)
 
 
-def _light_group(term: _Term, group, inputs: list, jitter, brdf, name: str):
-    """A light group node (:mod:`.light_samples`) with these shape inputs, for one draw."""
+def _light_group(term: _NodePathBuild, group, inputs: list, jitter, brdf, name: str):
+    """A light group node (:mod:`.light_groups`) with these shape inputs, for one draw."""
     common = [("Tangent", term.t), ("Bitangent", term.bt), ("Normal", term.n), ("Position", term.position)]
     return term.b.group(group, common + inputs + [("Jitter", jitter), ("BRDF Direction", brdf)], name=name)
 
@@ -259,7 +259,7 @@ def _power_weight(b: nodes.Builder, density, other):
     return b.math("DIVIDE", density, denominator)
 
 
-def _shape_integral(term: _Term, group, inputs: list, seed: float, name: str, hits=None):
+def _shape_integral(term: _NodePathBuild, group, inputs: list, seed: float, name: str, hits=None):
     """XYZ of a light of visible size by multiple importance sampling: per BRDF draw, one point drawn
     on the light and the draw itself, power heuristic. ``hits``: per draw, where the draw's Hit goes."""
     b = term.b
@@ -282,10 +282,10 @@ def _shape_integral(term: _Term, group, inputs: list, seed: float, name: str, hi
     return total
 
 
-def _light(term: _Term, k: int, obj, layout: str, data: dict):
+def _light(term: _NodePathBuild, k: int, obj, layout: str, data: dict):
     """XYZ of light ``k``: its centre (layout POINT), or multiple importance sampling of its shape."""
     b = term.b
-    group, inputs = light_samples.light_group(obj.data), light_samples.shape_inputs(obj, data)
+    group, inputs = light_groups.light_group(obj.data), light_groups.shape_inputs(obj, data)
     if layout == "POINT":
         centre = (0.5, 0.5, 0.0) if obj.data.type == "AREA" else (0.0, 0.0, 0.0)
         node = _light_group(term, group, inputs, centre, (0.0, 0.0, 0.0), f"Light {k} Sample")
@@ -308,7 +308,7 @@ def _matched(b: nodes.Builder, matches: list, values: list):
     return total
 
 
-def _loop_shapes(term: _Term, shaped: list):
+def _loop_shapes(term: _NodePathBuild, shaped: list):
     """For the light loop: ``shape(position)`` → (XYZ, is shaped), the integral over the shape
     (:func:`_shape_integral`) of the loop's light where it is one of ``shaped`` [(light object,
     driven data)], recognised by its position (Light Info's), else (0, 0).
@@ -321,16 +321,16 @@ def _loop_shapes(term: _Term, shaped: list):
         b = term.b
         kinds: dict[str, list] = {}
         for obj, data in shaped:
-            kinds.setdefault(light_samples.light_group(obj.data).name, []).append((obj, data))
+            kinds.setdefault(light_groups.light_group(obj.data).name, []).append((obj, data))
         xyz, found = None, 0.0
         for index, name in enumerate(sorted(kinds)):
             members = kinds[name]
             matches = [b.math("LESS_THAN", b.vmath("DISTANCE", position, data["location"]), SAME_POSITION)
                        for _, data in members]
-            inputs = [light_samples.shape_inputs(obj, dict(data, power=data["emitted"])) for obj, data in members]
+            inputs = [light_groups.shape_inputs(obj, dict(data, power=data["emitted"])) for obj, data in members]
             chosen = [(key, _matched(b, matches, [entry[i][1] for entry in inputs]))
                       for i, (key, _) in enumerate(inputs[0])]
-            group = light_samples.light_group(members[0][0].data)
+            group = light_groups.light_group(members[0][0].data)
             part = _shape_integral(term, group, chosen, 50.0 + index, f"Light Loop {name}")
             xyz = part if xyz is None else b.vmath("ADD", xyz, part)
             found = b.math("ADD", found, _matched(b, matches, [1.0] * len(matches)))
@@ -339,7 +339,7 @@ def _loop_shapes(term: _Term, shaped: list):
     return shape if shaped else None
 
 
-def _world(term: _Term, world: dict, to_rgb):
+def _world(term: _NodePathBuild, world: dict, to_rgb):
     """RGB of the world seen through the BRDF's draws: L_world(ωi) (f cos θi) / p(ωi), where no area
     light is met and no surface is in the way."""
     b = term.b
@@ -358,9 +358,9 @@ def _world(term: _Term, world: dict, to_rgb):
     return total
 
 
-def _irradiance_estimate(term: _Term, obj, data: dict, luminance):
+def _irradiance_estimate(term: _NodePathBuild, obj, data: dict, luminance):
     """A light's irradiance facing it at the shading point, its cone and shape ignored, × its colour's
-    luminance (``lights.irradiance_at``, per point): what the light choice is weighted by."""
+    luminance (``light_data.irradiance_at``, per point): what the light choice is weighted by."""
     b = term.b
     kind = obj.data.type
     estimate = data["power"]
@@ -372,7 +372,7 @@ def _irradiance_estimate(term: _Term, obj, data: dict, luminance):
                   b.math("MAXIMUM", b.vmath("DOT_PRODUCT", data["colour"], luminance), 0.0))
 
 
-def light_choice(term: _Term, lights_data: list, luminance) -> list:
+def light_choice(term: _NodePathBuild, lights_data: list, luminance) -> list:
     """One light per render sample: [(chosen, 1 / probability)] per light, ``chosen`` exactly 0 or 1.
 
     The probability is (1 − s)·E_k / ΣE + s / n (``EVEN_CHOICE_SHARE`` s; E the irradiance estimate,
@@ -408,7 +408,7 @@ def pairs_needed(light_layouts: list, soft_samples: int, world: bool) -> int:
     return max(1, soft_samples) if shaped or world else 0
 
 
-class _Terms:
+class _Emissions:
     """The light's and the world's RGB terms, each into the gamut, × Strength × Mask, as one
     Emission closure each, summed by Add Shader nodes.
 
@@ -455,7 +455,7 @@ def _gate(b: nodes.Builder, shader):
     return b.node("ShaderNodeMixShader", [(0, light_path.outputs["Is Diffuse Ray"]), (1, shader)]).outputs[0]
 
 
-def _eevee_shader(term: _Term, luminance, weight, world_mapped, shaped: list):
+def _eevee_shader(term: _NodePathBuild, luminance, weight, world_mapped, shaped: list):
     """The ``EEVEE Shader`` output's closure: the light loop's term (:mod:`.light_loop`), lights of
     visible size (``shaped``: [(light object, driven data)]) integrated over their shape, + the
     world's term of the node path (``world_mapped``, None without a world)."""
@@ -489,29 +489,29 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     gin, gout = nodes.group_io(group, b)
     scale = scales.variation(b, gin)
     weight = b.math("MULTIPLY", scale.strength, gin.outputs["Mask"])
-    luminance = [float(x) for x in colour.working_luminance()]
-    terms = _Terms(b, weight, luminance)
+    luminance = [float(x) for x in colour_space.working_luminance()]
+    emissions = _Emissions(b, weight, luminance)
     world = tables.get("world")
     pairs = pairs_needed(light_layouts, soft_samples, world is not None)
     eevee = None
     if tables["images"] and path == "OSL":
         for mapped in osl_group.terms(b, gin, scale, tables, light_layouts, pairs):
-            terms.add_mapped(mapped)
+            emissions.add_mapped(mapped)
     elif tables["images"]:
         to_rgb = xyz_group()
-        term = _Term(b, gin, scale, tables, mode, pairs, traces_shadows(path, mode))
-        lights_data = [(obj, lights.light_nodes(b, k, obj)) for k, (obj, _) in enumerate(light_layouts)]
+        term = _NodePathBuild(b, gin, scale, tables, mode, pairs, traces_shadows(path, mode))
+        lights_data = [(obj, light_data.light_nodes(b, k, obj)) for k, (obj, _) in enumerate(light_layouts)]
         choice = light_choice(term, lights_data, luminance) if one_light and len(lights_data) > 1 else None
         shaped = []
         for k, ((obj, layout), (_, data)) in enumerate(zip(light_layouts, lights_data, strict=True)):
             light_xyz = _light(term, k, obj, layout, data)
-            terms.add(b.vmath("MULTIPLY", b.group(to_rgb, [(0, light_xyz)]).outputs[0], data["colour"]),
+            emissions.add(b.vmath("MULTIPLY", b.group(to_rgb, [(0, light_xyz)]).outputs[0], data["colour"]),
                       choice[k] if choice is not None else None)
             if layout == "SHAPE":
                 shaped.append((obj, data))
-        world_mapped = terms.add(_world(term, world, to_rgb)) if world is not None else None
+        world_mapped = emissions.add(_world(term, world, to_rgb)) if world is not None else None
         eevee = _eevee_shader(term, luminance, weight, world_mapped, shaped) if loop else None
-    shader, colour_total = terms.outputs()
+    shader, colour_total = emissions.outputs()
     group.links.new(_gate(b, shader), gout.inputs["Shader"])
     group.links.new(colour_total, gout.inputs["Colour"])
     if eevee is not None:
@@ -533,12 +533,13 @@ def build_record(tables: dict, light_layouts: list, path: str, mode: str, soft_s
         "format": FORMAT_VERSION, "osl": osl_group.digest() if path == "OSL" else None,
         "shadows": traces_shadows(path, mode), "one_light": bool(one_light and path == "NODES"),
         "light_loop": light_loop.wanted(mode),
-        "space": colour.scene_working_space(),
-        "lights": [lights.signature(obj, layout) for obj, layout in light_layouts],
+        "space": colour_space.scene_working_space(),
+        "lights": [light_data.signature(obj, layout) for obj, layout in light_layouts],
     }
 
 
-def built_record(group) -> dict | None:
+def stored_build_record(group) -> dict | None:
+    """The build record :func:`build` stored on ``group`` (None: no group, no record or an unreadable one)."""
     text = group.get(contract.GROUP_PROPERTY) if group is not None else None
     try:
         return json.loads(text) if text else None

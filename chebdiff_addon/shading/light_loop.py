@@ -18,7 +18,7 @@ XYZ per unit irradiance facing the light is ``Tables.evaluate`` (:func:`.table_l
 E⊥ = π · Factor · Power, with Factor from Light Evaluation (mode DIFFUSE) at a normal pointed at
 the light, so its cosine is 1 and what remains is the falloff or, for spheres and areas, the
 shape's integral (Power is Light Info's intensity / π). In Cycles' units: a sun's strength,
-P/(4π d²) for a point light, L_e·A·cos θl/d² for a small area light (:mod:`.light_samples`).
+P/(4π d²) for a point light, L_e·A·cos θl/d² for a small area light (:mod:`.light_groups`).
 The light's specular factor and glossy visibility reach the term through the Glossy Light
 input, which EEVEE scales by them. A light of visible size that the group knows is integrated
 over its shape instead (:func:`.diffraction_group._loop_shapes`); any other is seen in the one
@@ -51,7 +51,7 @@ def available() -> bool:
 
 def wanted(mode: str) -> bool:
     """Whether a diffraction group built for this filter ``mode`` gets the ``EEVEE Shader``:
-    'MANUAL' is the mode of every engine but Cycles (:func:`.material.render_path`), so Cycles'
+    'MANUAL' is the mode of every engine but Cycles (:func:`.skin_material.render_path`), so Cycles'
     groups stay as they are and an EEVEE group keeps its node path for Cycles and older EEVEE."""
     return mode == "MANUAL" and available()
 

@@ -1,7 +1,7 @@
 """Keeping diffraction materials current as the scene changes (called by :mod:`.handlers`).
 
 After any depsgraph update the build record each diffraction material of the scene should
-use is recomputed (:func:`.material.desired_record`: the tables, L, the render path of the
+use is recomputed (:func:`.skin_material.desired_record`: the tables, L, the render path of the
 engine and shading system, the lights the render uses and their layouts); only when one
 differs from what was built is its group rebuilt. So adding, deleting, hiding, retyping or
 reshaping a light, switching Cycles ↔ EEVEE or toggling OSL takes effect at once, and so does a
@@ -16,7 +16,7 @@ import json
 
 import bpy
 
-from . import light_loop, material, screen, world_light
+from . import diffraction_screen, light_loop, skin_material, world_light
 
 _built: dict[str, str] = {}
 
@@ -31,20 +31,20 @@ def rendering() -> bool:
 def scene_state(scene) -> str:
     """A text that changes exactly when a diffraction material of ``scene`` needs a rebuild."""
     records = []
-    for skin in material.scene_skins(scene):
-        records.append([skin.name_full, material.desired_record(skin, scene)[0], material.normal_state(skin)])
-    records.append(["screens", screen.scene_screens_state(scene)])
+    for skin in skin_material.scene_skins(scene):
+        records.append([skin.name_full, skin_material.desired_record(skin, scene)[0], skin_material.normal_state(skin)])
+    records.append(["screens", diffraction_screen.scene_screens_state(scene)])
     return json.dumps(records, sort_keys=True, default=str)
 
 
 def sync_scene(scene) -> int:
     """Rebuild what changed in ``scene``; returns the number of groups rebuilt."""
-    for skin in material.scene_skins(scene):
+    for skin in skin_material.scene_skins(scene):
         light_loop.link_material(skin)  # follows the artist's rewiring; writes only what differs
     state = scene_state(scene)
     if _built.get(scene.name_full) == state:
         return 0
-    rebuilt = material.refresh_scene(scene) + screen.refresh_scene(scene)
+    rebuilt = skin_material.refresh_scene(scene) + diffraction_screen.refresh_scene(scene)
     _built[scene.name_full] = scene_state(scene)
     return rebuilt
 
@@ -52,7 +52,7 @@ def sync_scene(scene) -> int:
 def _recapture_world():
     """Timer: capture the context scene's changed world, then rebuild what uses it (one shot)."""
     scene = bpy.context.scene
-    if scene is not None and material.scene_skins(scene):
+    if scene is not None and skin_material.scene_skins(scene):
         world_light.ensure_capture(scene)
         sync_scene(scene)
     return None

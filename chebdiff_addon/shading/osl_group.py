@@ -31,7 +31,7 @@ from pathlib import Path
 
 import bpy
 
-from . import colour, light_samples, lights, nodes, world_light
+from . import colour_space, light_data, light_groups, nodes, world_light
 
 SHADER_DIR = Path(__file__).resolve().parents[2] / "shaders" / "osl"
 HEADER = "chebdiff.h"
@@ -128,10 +128,10 @@ class _Builder:
         self.view = frame.outputs["View"]
         self.grid = [("GridHalfCount", int(meta["grid_half_count"])), ("GridExponent", float(meta["grid_exponent"])),
                      ("GridExtent", float(meta["grid_extent"]))]
-        matrix = colour.working_matrix()
+        matrix = colour_space.working_matrix()
         strength = b.math("MULTIPLY", scale.strength, gin.outputs["Mask"])
         self.colour = [(f"Row{k}", [float(x) for x in matrix[k]]) for k in range(3)] + [
-            ("Luminance", [float(x) for x in colour.working_luminance()]), ("Strength", strength)]
+            ("Luminance", [float(x) for x in colour_space.working_luminance()]), ("Strength", strength)]
 
     def _texel(self, image, coordinate):
         return self.b.node("ShaderNodeTexImage", [(0, coordinate)], image=image, interpolation="Closest",
@@ -186,9 +186,9 @@ class _Builder:
 
 def _light_inputs(obj, data: dict) -> list:
     """The light script's inputs: its Type and the node path's light-group inputs
-    (:func:`.light_samples.shape_inputs`)."""
+    (:func:`.light_groups.shape_inputs`)."""
     return [("Type", LIGHT_TYPE_CODES[obj.data.type])] + [
-        (name.replace(" ", ""), value) for name, value in light_samples.shape_inputs(obj, data)]
+        (name.replace(" ", ""), value) for name, value in light_groups.shape_inputs(obj, data)]
 
 
 def terms(b: nodes.Builder, gin, scale, tables: dict, light_layouts: list, pairs: int) -> list:
@@ -203,12 +203,12 @@ def terms(b: nodes.Builder, gin, scale, tables: dict, light_layouts: list, pairs
     open_sky = [1.0] * pairs
     out = []
     for k, (obj, layout) in enumerate(light_layouts):
-        data = lights.light_nodes(b, k, obj)
+        data = light_data.light_nodes(b, k, obj)
         common = [*s.frame, ("View", s.view), *_light_inputs(obj, data), *s.grid]
         if layout == "POINT":
             sample = script_node(b, "chebdiff_light", common + [("Centre", 1)], label=f"Light {k} Sample")
             term = s.term(sample.outputs["Light"], sample.outputs["Coordinate"],
-                          weighting=[("Radiance", sample.outputs["Radiance"]), ("Colour", data["colour"])],
+                          weighting=[("Radiance", sample.outputs["Irradiance"]), ("Colour", data["colour"])],
                           label=f"Light {k} Term")
             out.append(term.outputs["RGB"])
             continue

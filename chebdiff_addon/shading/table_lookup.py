@@ -1,6 +1,6 @@
 """The table lookup and the BRDF's importance sampling, as node groups.
 
-``precompute.tables.Tables.evaluate`` and ``precompute.light_sources`` (``brdf_sample``,
+``precompute.tables.Tables.evaluate`` and ``precompute.light_sampling`` (``brdf_sample``,
 ``brdf_density``) are the executable specifications; the groups built here compute the same
 numbers per shading point:
 
@@ -245,7 +245,7 @@ SAMPLE_GROUP = "chebdiff BRDF Sample"
 
 
 def density_group(sampling_images: dict, meta: dict):
-    """Solid-angle density of the BRDF strategy (``precompute.light_sources.brdf_density``).
+    """Solid-angle density of the BRDF strategy (``precompute.light_sampling.brdf_density``).
 
     Inputs Light (ωi), View (ωv), local; output Density = ((1 − α)·pdf[cell] (inside the
     grid) + α/π) · max(n·ωi, 0), α = ``HEMISPHERE_SHARE``.
@@ -282,7 +282,7 @@ def _density(b, light, view, sampling_images, meta):
 
 
 def sample_group(sampling_images: dict, meta: dict):
-    """A direction drawn by the BRDF strategy (``precompute.light_sources.brdf_sample``).
+    """A direction drawn by the BRDF strategy (``precompute.light_sampling.brdf_sample``).
 
     Inputs View (ωv, local), Random A, Random B (each three numbers in [0, 1)); outputs Light
     (ωi, local; zero when the draw leaves the hemisphere) and Density (solid angle; 0 then).

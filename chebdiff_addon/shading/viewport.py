@@ -61,7 +61,7 @@ from ...precompute.glsl import (
     table_uniforms,
 )
 from .. import contract
-from . import colour, lights, material as skin, table_images
+from . import colour_space, light_data, skin_material, table_images
 from .mesh_arrays import mesh_arrays
 
 
@@ -113,8 +113,7 @@ def _read_tables(material):
 def material_shading(material, scene) -> dict:
     """Strength, F0, orientation (radians), L and the lights, as the material's group uses them."""
     s = material.chebdiff
-    points = [tuple(o.matrix_world.translation) for o in skin.material_objects(scene, material)]
-    used, _ = lights.used_lights(lights.render_lights(scene), points)
+    used, _ = skin_material.material_lights(scene, material)
     return {"strength": float(s.strength), "f0": float(s.f0), "angle": math.radians(s.orientation_deg),
             "L": int(s.L), "lights": used}
 
@@ -141,13 +140,13 @@ def light_terms(light_objects) -> tuple[np.ndarray, np.ndarray]:
             vectors[i] = (*m[:3, 3], 1.0)
         shape = 4.0 if light.type == "AREA" else 1.0
         visible = (not obj.hide_render) and obj.visible_glossy
-        colours[i, :3] = np.array(light.color, dtype=np.float64) * lights.effective_power(obj) * shape * visible
+        colours[i, :3] = np.array(light.color, dtype=np.float64) * light_data.effective_power(obj) * shape * visible
     return vectors, colours
 
 
 def working_matrix() -> np.ndarray:
     """XYZ → the file's working space."""
-    return np.asarray(colour.working_matrix(), dtype=np.float64)
+    return np.asarray(colour_space.working_matrix(), dtype=np.float64)
 
 
 # ---------------------------------------------------------------------------
@@ -304,7 +303,7 @@ def _diffraction_materials(obj):
     out = []
     for index, slot in enumerate(obj.material_slots):
         material = slot.material
-        if not skin.is_skin(material):
+        if not skin_material.is_skin(material):
             continue
         entry = _texture(material)
         if entry is not None:

@@ -10,7 +10,7 @@
   pick the smallest L meeting the tolerance.
 - ``chebdiff.check_coverage``: fraction of the current frame's directions outside the
   baked domain (stored on the material, shown by the panel).
-- ``chebdiff.add_lab_setup``: the paper's Figure 1 lab setup (:func:`.screen.make_lab_setup`)
+- ``chebdiff.add_lab_setup``: the paper's Figure 1 lab setup (:func:`.diffraction_screen.make_lab_setup`)
   for the material's tables.
 - ``chebdiff.cancel_bake``: cancel a running bake (panel button).
 - ``chebdiff.apply_skin``: "Add Diffraction Skin" to the selected objects.
@@ -33,7 +33,7 @@ from ...precompute.readers import SUPPORTED_EXTENSIONS
 from ...precompute.tablefile import TableFileError, load_tables
 from .. import contract
 from ..bake import assignment, bake_results, bake_settings, bake_worker, field_notes, scene_analysis
-from ..shading import material as skin, screen, table_images
+from ..shading import diffraction_screen, skin_material, table_images
 from . import bake_text, uv_check
 
 SHADEABLE_TYPES = {'MESH', 'CURVE', 'SURFACE', 'META', 'FONT'}
@@ -353,9 +353,9 @@ screen above it showing its diffraction pattern"""
         if material is None or not has_tables(material):
             self.report({'ERROR'}, "the lab setup needs a material with baked tables (Bake first)")
             return {'CANCELLED'}
-        strength = self.strength if self.strength > 0 else screen.DEFAULT_SCREEN_STRENGTH
+        strength = self.strength if self.strength > 0 else diffraction_screen.DEFAULT_SCREEN_STRENGTH
         try:
-            patch, beam, screen_obj, screen_material = screen.make_lab_setup(
+            patch, beam, screen_obj, screen_material = diffraction_screen.make_lab_setup(
                 context.scene, material, origin=tuple(context.scene.cursor.location),
                 incidence_deg=self.incidence_deg, screen_height=self.screen_height, screen_size=self.screen_size,
                 strength=strength, L=int(material.chebdiff.L), collection=context.collection)
@@ -415,11 +415,11 @@ class CHEBDIFF_OT_apply_skin(bpy.types.Operator):
         material = None if self.new_material else bpy.data.materials.get(name)
         if material is None:
             material = bpy.data.materials.new(name)
-            skin.new_skin_tree(material)
+            skin_material.new_skin_tree(material)
         else:
             bake_results.ensure_skin(material)  # Blender's default nodes only: the ready layout; else added to
         for obj in objects:
-            skin.assign_material(obj, material)
+            skin_material.assign_material(obj, material)
         return _finish_skin(self, context, material, objects, self.bake)
 
 
@@ -429,7 +429,7 @@ def _finish_skin(op, context, material, objects, bake: bool):
     for warning in uv_check.skin_warnings(objects, material.chebdiff.uv_map):
         op.report({'WARNING'}, warning)
     if has_tables(material):
-        skin.refresh(material, context.scene, force=True)
+        skin_material.refresh(material, context.scene, force=True)
         op.report({'INFO'}, f"{material.name!r} on {names}")
         return {'FINISHED'}
     if not bake:
@@ -460,10 +460,10 @@ class CHEBDIFF_OT_add_to_material(bpy.types.Operator):
         if material is None:
             self.report({'ERROR'}, "no material to add the diffraction to (select an object with a material)")
             return {'CANCELLED'}
-        if skin.is_skin(material):
+        if skin_material.is_skin(material):
             self.report({'INFO'}, f"{material.name!r} already has the diffraction group")
             return {'CANCELLED'}
-        skin.insert_into_tree(material)
+        skin_material.insert_into_tree(material)
         users = [o for o in context.scene.objects if any(sl.material == material for sl in o.material_slots)]
         return _finish_skin(self, context, material, users, self.bake)
 
@@ -495,7 +495,7 @@ class CHEBDIFF_OT_load_tables(bpy.types.Operator, ImportHelper):
             if material is None:  # a new material: never another object's
                 material = created = bpy.data.materials.new(bake_results.DEFAULT_MATERIAL_NAME)
                 for obj in objects:
-                    skin.assign_material(obj, material)
+                    skin_material.assign_material(obj, material)
             bake_results.apply_tables(material, tables)  # every image computed before the first one changes
         except Exception as exc:  # never leave Blender in a bad state over a file
             assignment.restore(slots, created)
@@ -542,18 +542,18 @@ nodes, links and values stay"""
         for obj in selected_shadeable(context):
             for slot in obj.material_slots:
                 material = slot.material
-                if material is None or not (skin.is_skin(material) or contract.TABLES_PROPERTY in material):
+                if material is None or not (skin_material.is_skin(material) or contract.TABLES_PROPERTY in material):
                     continue
                 if material.name in bake_worker.ACTIVE_JOBS:
                     self.report({'WARNING'}, f"{material.name!r} is baking: cancel the bake first")
                     continue
-                if skin.is_untouched_skin(material):  # nothing of the artist's in it: the material goes
+                if skin_material.is_untouched_skin(material):  # nothing of the artist's in it: the material goes
                     whole.add(material.name)
                     slot.material = None
                 elif material.name not in taken_out:
                     taken_out.add(material.name)
-                    skin.take_out(material)
-        deleted = {name for name in whole if self.delete_unused and skin.delete_if_unused(name)}
+                    skin_material.take_out(material)
+        deleted = {name for name in whole if self.delete_unused and skin_material.delete_if_unused(name)}
         if not whole and not taken_out:
             self.report({'WARNING'}, "no diffraction on the selected objects")
             return {'CANCELLED'}

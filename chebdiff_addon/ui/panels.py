@@ -14,7 +14,7 @@ import bpy
 
 from .. import contract
 from ..bake import bake_worker, field_notes, scene_analysis
-from ..shading import diffraction_group, light_loop, material as skin, table_images
+from ..shading import diffraction_group, light_loop, skin_material, table_images
 from . import bake_text, uv_check
 
 
@@ -74,7 +74,7 @@ def draw_appearance(layout, context, s, material) -> None:
     col.prop(s, "f0")
     col.prop(s, "orientation_deg")
     draw_scales(box, s)
-    if not skin.is_skin(material) or skin.BASE_NODE in material.node_tree.nodes:  # the skin's own base
+    if not skin_material.is_skin(material) or skin_material.BASE_NODE in material.node_tree.nodes:  # its own base
         box.prop(s, "base_color")
     obj = getattr(context, "active_object", None)
     if obj is not None and obj.type == 'MESH':
@@ -86,7 +86,7 @@ def draw_appearance(layout, context, s, material) -> None:
         if warning:
             _note(box, warning, 'ERROR')
     scene = context.scene
-    lights_used, left_out = skin.light_layouts(scene, material)
+    lights_used, left_out = skin_material.light_layouts(scene, material)
     count = len(lights_used)
     text = f"Lit by {count} light{'s' if count != 1 else ''} of the scene" if count else "No lights in the render"
     box.label(text=text, icon='LIGHT')
@@ -95,7 +95,7 @@ def draw_appearance(layout, context, s, material) -> None:
               'ERROR')
     _note(box, shadow_note(scene), 'INFO')
     box.prop(s, "soft_samples")
-    if skin.render_path(scene)[0] != "OSL":
+    if skin_material.render_path(scene)[0] != "OSL":
         box.prop(s, "light_sampling")
 
 
@@ -112,7 +112,7 @@ def draw_scales(layout, s) -> None:
 def shadow_note(scene) -> str:
     """Who shadows the term on this engine and Blender, in one line."""
     if scene.render.engine == "CYCLES":
-        path, mode = skin.render_path(scene)
+        path, mode = skin_material.render_path(scene)
         if path == "OSL" or diffraction_group.traces_shadows(path, mode):
             return ""
         return "Not shadowed here: Cycles shadows it from Blender 5.2 (or with OSL), EEVEE from 5.3"
@@ -175,7 +175,7 @@ def draw_diffraction(layout, context, material) -> None:
     s = material.chebdiff
     record = table_images.tables_record(material)
     row = layout.row(align=True)
-    if skin.is_skin(material):
+    if skin_material.is_skin(material):
         row.operator("chebdiff.apply_skin", icon='MATERIAL')
         row.operator("chebdiff.remove_skin", text="", icon='X')
     else:

@@ -6,10 +6,10 @@ material's nodes read (strength, F0, orientation, pigment, UV map, quality L, so
 samples) and the outcome of the last bake. ``scene.chebdiff`` holds the viewport preview
 switch. Strength, Reflectance, Orientation and the per-scale variation (Scale Size, Orientation
 Jitter, Strength Variation, Scale Bump) are the group node's own input values
-(:data:`.material.NODE_SETTINGS`): the panel shows what is typed on the node and a rebake keeps it.
-Changing the UV map updates the owned tangent node (:func:`.material.update_values`),
+(:data:`.skin_material.NODE_SETTINGS`): the panel shows what is typed on the node and a rebake keeps it.
+Changing the UV map updates the owned tangent node (:func:`.skin_material.update_values`),
 changing a setting that shapes the nodes (L, soft-light samples) rebuilds the inside of its
-diffraction group (:func:`.material.refresh`); editing a setting never raises.
+diffraction group (:func:`.skin_material.refresh`); editing a setting never raises.
 
 Lengths of the nanostructure are in micrometres, independent of the scene's unit system:
 a structure's pixel size is a physical constant whatever scale the scene is modelled at,
@@ -26,7 +26,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProp
 from ...precompute import validation
 from .. import contract
 from ..bake import bake_worker, field_notes
-from ..shading import material as skin, viewport
+from ..shading import skin_material, viewport
 
 #: Base Color of a new skin: a snake's dark pigment (linear reflectance), under the diffraction colours.
 DEFAULT_PIGMENT = (0.008, 0.008, 0.008)
@@ -40,22 +40,22 @@ def _is_skin(self) -> bool:
 def _values_update(self, context):
     if _is_skin(self):
         try:
-            skin.update_values(self.id_data)
+            skin_material.update_values(self.id_data)
         except Exception as exc:  # editing a setting never raises
             print(f"chebdiff: material update skipped: {exc}")
 
 
 def _node_setting(setting: str, **options):
-    """A FloatProperty that is the group node's input value (:func:`.material.setting_value`)."""
+    """A FloatProperty that is the group node's input value (:func:`.skin_material.setting_value`)."""
     def read(self):
         try:
-            return skin.setting_value(self, setting)
+            return skin_material.setting_value(self, setting)
         except Exception:  # a panel's draw never raises
             return float(options["default"])
 
     def write(self, value):
         try:
-            skin.set_setting_value(self, setting, value)
+            skin_material.set_setting_value(self, setting, value)
         except Exception as exc:  # editing a setting never raises
             print(f"chebdiff: {setting} not written to the node: {exc}")
 
@@ -65,7 +65,7 @@ def _node_setting(setting: str, **options):
 def _structure_update(self, context):
     if _is_skin(self):
         try:
-            skin.refresh(self.id_data, getattr(context, "scene", None))
+            skin_material.refresh(self.id_data, getattr(context, "scene", None))
         except Exception as exc:
             print(f"chebdiff: material rebuild skipped: {exc}")
 
@@ -90,7 +90,7 @@ def _auto_L_update(self, context):
 def _base_colour_update(self, context):
     material = self.id_data
     tree = getattr(material, "node_tree", None)
-    node = tree.nodes.get(skin.BASE_NODE) if tree is not None else None
+    node = tree.nodes.get(skin_material.BASE_NODE) if tree is not None else None
     if node is not None and node.bl_idname == "ShaderNodeBsdfPrincipled":
         node.inputs["Base Color"].default_value = (*self.base_color, 1.0)
 

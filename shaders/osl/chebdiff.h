@@ -1,9 +1,9 @@
 /* chebdiff.h: what the diffraction term's OSL shaders share.
  *
  * The shaders in this folder compute, in Cycles with Open Shading Language, the function
- * the node path builds from Math nodes (chebdiff_addon/diffraction_group.py,
- * light_samples.py, table_lookup.py): docs/MODEL.md §6, with precompute.tables.Tables.evaluate
- * and precompute.light_sources as its specification. The table images stay Image Texture
+ * the node path builds from Math nodes (chebdiff_addon/shading/diffraction_group.py,
+ * light_groups.py, table_lookup.py): docs/MODEL.md §6, with precompute.tables.Tables.evaluate
+ * and precompute.light_sampling as its specification. The table images stay Image Texture
  * nodes between the shaders (OSL cannot read an image packed in a .blend), so each shader
  * ends where a lookup must happen and the next begins with its result.
  *

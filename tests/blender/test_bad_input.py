@@ -500,7 +500,7 @@ def test_every_light_up_to_the_limit_then_the_brightest(count, baked, empty_scen
     bpy = bpy_module
     material, _ = baked
     ext = empty_scene
-    skin = ext.chebdiff_addon.shading.material
+    skin = ext.chebdiff_addon.shading.skin_material
     scene = bpy.context.scene
     names = []
     for k in range(count):

@@ -177,7 +177,7 @@ def test_outputs_per_engine(empty_scene, bpy_module, tables):
     bpy.context.view_layer.update()
     pkg.chebdiff_addon.shading.material_sync.sync_scene(bpy.context.scene)
     assert eevee_add.inputs[0].links[0].from_node == emission
-    pkg.chebdiff_addon.shading.material.refresh(material, force=True)
+    pkg.chebdiff_addon.shading.skin_material.refresh(material, force=True)
     assert [n for n in tree.nodes if n.name.startswith(owned["eevee_output"])] == [eevee_output]
     assert eevee_add.inputs[1].links[0].from_socket == group.outputs["EEVEE Shader"]
     # Cycles' group is the node path alone, and the EEVEE output goes with the loop.

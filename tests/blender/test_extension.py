@@ -45,7 +45,7 @@ def test_zip_contents(extension_zip):
     names = zipfile.ZipFile(extension_zip).namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
     modules = sorted(path.relative_to(ROOT).as_posix() for path in (ROOT / "chebdiff_addon").rglob("*.py"))
-    assert "chebdiff_addon/shading/material.py" in modules and "chebdiff_addon/ui/panels.py" in modules
+    assert "chebdiff_addon/shading/skin_material.py" in modules and "chebdiff_addon/ui/panels.py" in modules
     assert not set(modules) - set(names), "add-on modules missing from the zip"
     shaders = sorted(path.relative_to(ROOT).as_posix() for path in (ROOT / "shaders").rglob("*.*"))
     assert "shaders/osl/chebdiff.h" in shaders and not set(shaders) - set(names)

@@ -111,7 +111,7 @@ def test_every_render_light_is_used_and_follows_the_scene(empty_scene, bpy_modul
               and n.bl_idname == "ShaderNodeGroup"}
     assert groups == {"chebdiff Area Light"}, groups
     # Beyond the limit the brightest at the object are used, and the material says how many are left out.
-    skin = pkg.chebdiff_addon.shading.material
+    skin = pkg.chebdiff_addon.shading.skin_material
     limit = pkg.chebdiff_addon.contract.MAX_LIGHTS
     for k in range(limit):
         add_light(bpy, "POINT", (0.2 * k, 0.0, 2.0), energy=100.0)
@@ -393,7 +393,7 @@ def test_world_lights_the_skin(world, osl, empty_scene, bpy_module, tables, tmp_
     capture = pkg.chebdiff_addon.shading.world_light.ensure_capture(scene)
     assert pkg.chebdiff_addon.shading.world_light.source(scene)["kind"] == kinds[world]
     assert (capture is not None) == (world == "procedural")
-    pkg.chebdiff_addon.shading.material.refresh(material, scene)
+    pkg.chebdiff_addon.shading.skin_material.refresh(material, scene)
     assert any(n.name == "World Radiance 0" for n in diffraction_tree(material).nodes) == (world != "uniform")
     material.chebdiff.soft_samples = 2
     silence_base(material)

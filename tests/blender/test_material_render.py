@@ -375,7 +375,7 @@ def test_screen_matches_specification(empty_scene, bpy_module, tables, tmp_path)
     build_scene(bpy, pkg, tables, "CYCLES", size=SIZE)  # render settings, world; the skin plane is hidden below
     bpy.data.objects["Plane"].hide_render = True
     skin = bpy.data.materials["Skin"]
-    screen_mod = pkg.chebdiff_addon.shading.screen
+    screen_mod = pkg.chebdiff_addon.shading.diffraction_screen
     patch, beam, screen, material = screen_mod.make_lab_setup(
         scene, skin, incidence_deg=15.0, screen_height=1.0, screen_size=3.0, strength=STRENGTH, L=L_USED)
     patch.rotation_euler = (0.05, -0.1, 0.4)

@@ -224,7 +224,7 @@ def test_two_materials_share_one_table_set(empty_scene, bpy_module, tables, tmp_
     then it gets its own group and the original renders as before."""
     bpy = bpy_module
     pkg = empty_scene
-    skin = pkg.chebdiff_addon.shading.material
+    skin = pkg.chebdiff_addon.shading.skin_material
     material, _, _ = build_scene(bpy, pkg, tables, "CYCLES", size=8)
     original = render_pixels(bpy, tmp_path / "original.exr")
     copy = material.copy()

@@ -203,7 +203,7 @@ def test_panel_settings_are_the_node_values(empty_scene, bpy_module, tables):
     node.inputs["Strength Variation"].default_value = 0.25
     node.inputs["Scale Bump"].default_value = 0.1
     assert s.strength_variation == pytest.approx(0.25) and s.scale_size == pytest.approx(SCALE_SIZE)
-    assert empty_scene.chebdiff_addon.shading.material.refresh(material, bpy.context.scene, force=True)
+    assert empty_scene.chebdiff_addon.shading.skin_material.refresh(material, bpy.context.scene, force=True)
     assert node.inputs["Strength Variation"].default_value == pytest.approx(0.25)
     assert node.inputs["Scale Bump"].default_value == pytest.approx(0.1)
     assert s.orientation_jitter_deg == pytest.approx(30.0)

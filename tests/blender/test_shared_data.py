@@ -134,7 +134,7 @@ def test_a_material_samples_its_tables_and_three_other_images(empty_scene, bpy_m
     material.chebdiff.L = L
     sun.data.angle = math.radians(10.0)  # a light of visible size: the BRDF's sampling images
     bpy.context.scene.world.node_tree.nodes["Background"].inputs[0].default_value = (0.2, 0.3, 0.5, 1.0)
-    empty_scene.chebdiff_addon.shading.material.refresh(material, force=True, capture_world=True)
+    empty_scene.chebdiff_addon.shading.skin_material.refresh(material, force=True, capture_world=True)
     sampled = _texture_images(material.node_tree)
     tables_sampled = {image for image in sampled if image.name.startswith("chebdiff.Skin.T")}
     assert len(tables_sampled) == L

@@ -195,7 +195,7 @@ def test_the_term_follows_the_bases_bump(osl, empty_scene, bpy_module, tables, t
     (x > 0) and not where it does not."""
     bpy = bpy_module
     pkg = empty_scene
-    skin_module = pkg.chebdiff_addon.shading.material
+    skin_module = pkg.chebdiff_addon.shading.skin_material
     build_scene(bpy, pkg, tables, "CYCLES", osl=osl, size=24)
     plane = bpy.data.objects["Plane"]
     artist = bumped_material(bpy)
@@ -268,7 +268,7 @@ def test_remove_takes_out_only_what_the_addon_added(empty_scene, bpy_module, tab
     assert plane.active_material == artist and artist.name in bpy.data.materials
     assert tree_state(artist) == before
     assert not any(name in bpy.data.images for name in images)
-    assert "chebdiff_tables" not in artist and not pkg.chebdiff_addon.shading.material.is_skin(artist)
+    assert "chebdiff_tables" not in artist and not pkg.chebdiff_addon.shading.skin_material.is_skin(artist)
     assert "chebdiff.Skin.T00" in bpy.data.images  # another material's tables stay
 
 
@@ -286,7 +286,7 @@ def test_remove_keeps_a_skin_the_artist_composed_on(empty_scene, bpy_module, tab
     noise = tree.nodes.new("ShaderNodeTexNoise")
     noise.name = "Scales"
     tree.links.new(noise.outputs["Color"], base.inputs["Base Color"])
-    assert not pkg.chebdiff_addon.shading.material.is_untouched_skin(material)
+    assert not pkg.chebdiff_addon.shading.skin_material.is_untouched_skin(material)
     assert bpy.ops.chebdiff.remove_skin() == {'FINISHED'}
     assert plane.active_material == material
     assert set(tree.nodes.keys()) == {"chebdiff Base", "chebdiff Output", "Scales"}
@@ -298,7 +298,7 @@ def test_remove_keeps_a_skin_the_artist_composed_on(empty_scene, bpy_module, tab
     untouched = bpy.data.materials.new("Untouched")
     plane.data.materials[0] = untouched
     pkg.chebdiff_addon.bake.bake_results.apply_tables(untouched, tables)
-    assert pkg.chebdiff_addon.shading.material.is_untouched_skin(untouched)
+    assert pkg.chebdiff_addon.shading.skin_material.is_untouched_skin(untouched)
     assert bpy.ops.chebdiff.remove_skin() == {'FINISHED'}
     assert plane.active_material is None and "Untouched" not in bpy.data.materials
     assert not any(image.name.startswith("chebdiff.Untouched.") for image in bpy.data.images)

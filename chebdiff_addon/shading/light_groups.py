@@ -1,8 +1,8 @@
 """Lights as node groups: where a light is, how much of it arrives, and its samples.
 
-Each group turns one light's driven data (:func:`.lights.light_nodes`) and the shading
+Each group turns one light's driven data (:func:`.light_data.light_nodes`) and the shading
 point's frame into what the diffraction group needs (ARCHITECTURE.md, "Lights");
-``precompute.light_sources`` computes the same numbers in NumPy (their specification).
+``precompute.light_sampling`` computes the same numbers in NumPy (their specification).
 Every group returns the same sockets:
 
 - ``Light``: ωi, a unit direction in the local frame (T, B, N), drawn over the light's
@@ -58,7 +58,7 @@ def light_group(light):
 
 def shape_inputs(obj, data: dict) -> list:
     """(input name, socket or value) of ``obj``'s light group beyond the frame, the jitter and the BRDF
-    direction, from the light's driven data (:func:`.lights.light_nodes`). The OSL light script
+    direction, from the light's driven data (:func:`.light_data.light_nodes`). The OSL light script
     takes the same values under the same names without spaces."""
     light = obj.data
     if light.type == "SUN":
@@ -89,7 +89,7 @@ def _perpendiculars(b, d):
 
 
 def _cone_outputs(b, group, gout, frame, axis, half_angle, sin_half, radiance, jitter, brdf, distance):
-    """Link a cone light's outputs (``precompute.light_sources.ConeLight``).
+    """Link a cone light's outputs (``precompute.light_sampling.ConeLight``).
 
     Light: a direction drawn uniformly over the cone (ξ from ``Jitter``), density 1/(2π(1 − cos a));
     Hit: the BRDF's draw inside the cone; Irradiance: L_e · π sin²a, what the cone delivers facing
@@ -186,7 +186,7 @@ def sphere_group():
 
 
 def area_group():
-    """An area light for multiple importance sampling (``precompute.light_sources.AreaLight``).
+    """An area light for multiple importance sampling (``precompute.light_sampling.AreaLight``).
 
     A point drawn uniformly on the light (``Jitter``; a disk or ellipse through the concentric
     map): Light (ωi, local), Light Density (its solid-angle density d²/(A cos θl), 0 if the

@@ -27,7 +27,7 @@ import math
 import bpy
 
 from .. import contract
-from . import diffraction_group, light_loop, lights, nodes, table_images, table_lookup, world_light
+from . import diffraction_group, light_data, light_loop, nodes, table_images, table_lookup, world_light
 
 #: Owned node names (contract.OWNED_NODES).
 GROUP_NODE = contract.OWNED_NODES["group"]
@@ -58,8 +58,8 @@ def render_path(scene) -> tuple[str, str]:
     return "NODES", "MANUAL"
 
 
-def material_objects(scene, material) -> list:
-    """The scene's objects that wear ``material`` in a slot."""
+def objects_wearing(scene, material) -> list:
+    """The scene's objects that wear ``material`` in a slot (hidden ones too: a driver may show them)."""
     return [obj for obj in scene.objects
             if any(slot.material == material for slot in getattr(obj, "material_slots", ()))]
 
@@ -74,13 +74,21 @@ def assign_material(obj, material: bpy.types.Material) -> None:
         obj.material_slots[obj.active_material_index].material = material
 
 
+def material_lights(scene, material) -> tuple[list, int]:
+    """(the lights the material's group evaluates in ``scene``, how many it leaves out beyond the limit): the
+    render's lights (of the view layer being edited, when ``scene`` is the context's), the brightest at the
+    objects wearing the material kept. The group, the viewport and the scene analysis all use these."""
+    points = [tuple(obj.matrix_world.translation) for obj in objects_wearing(scene, material)]
+    view_layer = bpy.context.view_layer if bpy.context.scene == scene else None
+    return light_data.used_lights(light_data.render_lights(scene, view_layer), points)
+
+
 def light_layouts(scene, material) -> tuple[list, int]:
     """([(light, 'POINT' | 'SHAPE')] for the group, lights left out beyond the limit)."""
-    points = [tuple(obj.matrix_world.translation) for obj in material_objects(scene, material)]
-    kept, left_out = lights.used_lights(lights.render_lights(scene, bpy.context.view_layer
-                                                             if bpy.context.scene == scene else None), points)
+    points = [tuple(obj.matrix_world.translation) for obj in objects_wearing(scene, material)]
+    kept, left_out = material_lights(scene, material)
     soft = int(material.chebdiff.soft_samples)
-    return [(obj, lights.sample_layout(obj, points, soft)) for obj in kept], left_out
+    return [(obj, light_data.sample_layout(obj, points, soft)) for obj in kept], left_out
 
 
 def table_set(material) -> tuple[dict, str]:
@@ -117,7 +125,7 @@ def desired_record(material, scene) -> tuple[dict, dict, list, str]:
 
 def _group_with(record: dict):
     for group in bpy.data.node_groups:
-        if group.name.startswith(contract.DIFFRACTION_GROUP) and diffraction_group.built_record(group) == record:
+        if group.name.startswith(contract.DIFFRACTION_GROUP) and diffraction_group.stored_build_record(group) == record:
             return group
     return None
 
@@ -158,7 +166,7 @@ def refresh(material, scene=None, force: bool = False, capture_world: bool = Fal
     _note_problem(material, problem)
     follow_base_normal(material)
     current = node.node_tree
-    if not force and current is not None and diffraction_group.built_record(current) == record:
+    if not force and current is not None and diffraction_group.stored_build_record(current) == record:
         light_loop.link_material(material)
         return False
     typed = _input_values(node)

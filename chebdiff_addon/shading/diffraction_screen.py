@@ -21,7 +21,7 @@ import math
 import bpy
 
 from .. import contract
-from . import colour, diffraction_group, lights, nodes, table_images, table_lookup
+from . import colour_space, diffraction_group, light_data, nodes, table_images, table_lookup
 
 SCREEN_MATERIAL = "Diffraction Screen"
 FRAME_GROUP = "chebdiff Screen Frame"
@@ -84,8 +84,8 @@ def build_screen(material, skin, patch, beam, strength: float = DEFAULT_SCREEN_S
     patch_rotation = b.node("ShaderNodeCombineXYZ", name="Patch Rotation", label="Patch Rotation")
     nodes.drive_transform(tree, patch_location, patch, "LOC")
     nodes.drive_transform(tree, patch_rotation, patch, "ROT")
-    if lights.is_light(beam):
-        data = lights.light_nodes(b, 0, beam)
+    if light_data.is_light(beam):
+        data = light_data.light_nodes(b, 0, beam)
         beam_inputs = [("Beam Location", data["location"]), ("Beam Rotation", data["rotation"]),
                        ("Is Sun", 1.0 if beam.data.type == "SUN" else 0.0), ("Power", data["power"])]
         light_colour = data["colour"]
@@ -103,7 +103,7 @@ def build_screen(material, skin, patch, beam, strength: float = DEFAULT_SCREEN_S
     looked = b.group(lookup, [(0, frame.outputs["Light"]), (1, frame.outputs["View"]), (2, b.value("F0", f0))])
     xyz = b.vmath("SCALE", looked.outputs[0], scale=frame.outputs["Irradiance"])
     rgb = b.vmath("MULTIPLY", b.group(diffraction_group.xyz_group(), [(0, xyz)]).outputs[0], light_colour)
-    luminance = [float(x) for x in colour.working_luminance()]
+    luminance = [float(x) for x in colour_space.working_luminance()]
     rgb = b.group(diffraction_group.gamut_group(), [(0, rgb), (1, luminance)]).outputs[0]
     rgb = b.vmath("SCALE", rgb, scale=b.value("Strength", strength))
     emission = b.node("ShaderNodeEmission", [(0, rgb), (1, 1.0)])

@@ -1,7 +1,7 @@
 """Light sources as the shaders sample them: where a light is and how much of it arrives.
 
 The executable specification of the add-on's light node groups
-(``chebdiff_addon/shading/light_samples.py`` and ``diffraction_group.py``), docs/MODEL.md §6. Every
+(``chebdiff_addon/shading/light_groups.py`` and ``diffraction_group.py``), docs/MODEL.md §6. Every
 input is an array broadcast over shading points (positions in metres, powers in watts,
 angles in radians, directions as unit vectors, a frame as rows T, B, N).
 

@@ -2,7 +2,7 @@
 
 The references integrate ``Tables.evaluate`` over each light's exact shape with many
 stratified samples (no importance sampling); the shaders' estimators
-(:mod:`precompute.light_sources`) must converge to them.
+(:mod:`precompute.light_sampling`) must converge to them.
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from precompute import importance, light_sources as ls
+from precompute import importance, light_sampling as ls
 from precompute.chebyshev import bake_chebyshev
 from precompute.procedural import finger_nanostructure
 from precompute.texgrid import TexelGrid
