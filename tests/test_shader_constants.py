@@ -58,6 +58,29 @@ def test_light_type_codes_are_the_light_scripts():
     assert set(codes) == {"SUN", "POINT", "SPOT", "AREA"}
 
 
+def light_script_parameters() -> dict[str, tuple[str, bool]]:
+    """``shader chebdiff_light(...)``'s parameters: name → (OSL type, whether it is an output)."""
+    text = OSL_LIGHT.read_text(encoding="utf-8")
+    signature = re.search(r"^shader chebdiff_light\((.*?)\)\s*\{", text, re.M | re.S).group(1)
+    found = re.findall(r"^\s*(output\s+)?(int|float|vector|point|color|string)\s+(\w+)\s*=", signature, re.M)
+    return {name: (kind, bool(output)) for output, kind, name in found}
+
+
+def test_the_light_script_takes_the_light_inputs_table():
+    """Every row of shading/light_inputs.py is a parameter of the OSL light script, named without spaces and
+    of the socket's type; the script's other inputs are its own (type, mode, frame, draw, grid)."""
+    table = module_constant(ROOT / "chebdiff_addon" / "shading" / "light_inputs.py", "LIGHT_INPUTS")
+    osl_type = {"NodeSocketFloat": "float", "NodeSocketVector": "vector"}
+    light = {name.replace(" ", ""): (osl_type[socket], False) for name, socket, *_ in table}
+    parameters = light_script_parameters()
+    assert {name: parameters.get(name) for name in light} == light
+    own = {"Type", "Centre", "Tangent", "Bitangent", "Normal", "View", "Seed", "BRDFDirection", "BRDFDensity",
+           "Pairs", "OpenSkyIn", "GridHalfCount", "GridExponent", "GridExtent"}
+    inputs = {name for name, (_, output) in parameters.items() if not output}
+    assert inputs - set(light) == own, "the light script has inputs the light inputs' table lacks"
+    assert parameters["Irradiance"] == ("float", True) and parameters["Radiance"] == ("float", True)
+
+
 def test_the_reader_sees_every_define():
     """The parser finds the constants it checks (a renamed or reformatted #define would hide one)."""
     assert {"CHEBDIFF_EPS", "CHEBDIFF_FAR", "CHEBDIFF_JITTER_SCALE", "CHEBDIFF_MAX_THROUGHPUT"} <= set(

@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from .. import contract
-from . import nodes
+from . import light_inputs, nodes
 
 LIGHT_TYPES = ("POINT", "SUN", "SPOT", "AREA")
 #: A light whose angular radius seen from the object stays below this (radians) is
@@ -164,11 +164,10 @@ def light_nodes(b: nodes.Builder, k: int, obj) -> dict:
     visible = b.math("MULTIPLY", b.math("SUBTRACT", 1.0, hidden), glossy)
     out["emitted"] = b.math("MULTIPLY", power, visible)
     out["power"] = b.math("MULTIPLY", out["emitted"], specular)
-    fields = {"SUN": ("angle",), "POINT": ("shadow_soft_size",), "SPOT": ("shadow_soft_size", "spot_size",
-                                                                          "spot_blend"),
-              "AREA": ("size", "size_y")}[light.type]
     names = {"shadow_soft_size": "radius"}
-    for field in fields:
+    for field in light_inputs.driven_properties(light.type):
+        if field == "normalize" or not hasattr(light, field):  # normalize below; a point light has no spot
+            continue
         key = names.get(field, field)
         out[key] = _driven_value(b, f"{prefix} {key.replace('_', ' ').title()}", light, field, "LIGHT",
                                  float(getattr(light, field)))

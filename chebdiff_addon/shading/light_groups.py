@@ -34,15 +34,18 @@ from __future__ import annotations
 import math
 
 from .. import contract
-from . import nodes
+from . import light_inputs, nodes
 
 SUN_GROUP = "chebdiff Sun Light"
 SPHERE_GROUP = "chebdiff Sphere Light"
 AREA_GROUP = "chebdiff Area Light"
 VERSION = 9
 
+#: Every light group's inputs before the light's (:data:`.light_inputs.LIGHT_INPUTS`): the shading point's frame.
 _FRAME = [("Tangent", "NodeSocketVector"), ("Bitangent", "NodeSocketVector"), ("Normal", "NodeSocketVector"),
           ("Position", "NodeSocketVector")]
+#: And after them: the draw's random numbers and the BRDF's own draw (world space).
+_DRAW = [("Jitter", "NodeSocketVector"), ("BRDF Direction", "NodeSocketVector")]
 #: What every light group returns (see :func:`area_group` and :func:`_cone_outputs`).
 _OUTPUTS = [("Light", "NodeSocketVector"), ("Light Density", "NodeSocketFloat"), ("Radiance", "NodeSocketFloat"),
             ("Hit", "NodeSocketFloat"), ("Hit Density", "NodeSocketFloat"), ("Irradiance", "NodeSocketFloat"),
@@ -51,28 +54,32 @@ _OUTPUTS = [("Light", "NodeSocketVector"), ("Light Density", "NodeSocketFloat"),
 
 def light_group(light):
     """The group for a light datablock of this type (:func:`sun_group`, :func:`sphere_group`, :func:`area_group`)."""
+    return {"SUN": sun_group, "SPHERE": sphere_group, "AREA": area_group}[light_inputs.GROUP_OF_TYPE[light.type]]()
+
+
+def _input_values(light, data: dict) -> dict:
+    """Light input name → socket or value, from the light's driven data."""
+    values = {"Rotation": data["rotation"], "Power": data["power"]}
     if light.type == "SUN":
-        return sun_group()
-    return sphere_group() if light.type in ("POINT", "SPOT") else area_group()
+        return values | {"Angle": data["angle"]}
+    values |= {"Location": data["location"], "Scale": data["scale"], "Normalize": data["normalize"]}
+    if light.type in ("POINT", "SPOT"):
+        spot = light.type == "SPOT"
+        return values | {"Radius": data["radius"], "Is Spot": 1.0 if spot else 0.0,
+                         "Spot Size": data["spot_size"] if spot else math.pi,
+                         "Spot Blend": data["spot_blend"] if spot else 0.0}
+    size_y = data["size_y"] if light.shape in ("RECTANGLE", "ELLIPSE") else data["size"]
+    return values | {"Size X": data["size"], "Size Y": size_y,
+                     "Is Ellipse": 1.0 if light.shape in ("DISK", "ELLIPSE") else 0.0}
 
 
 def shape_inputs(obj, data: dict) -> list:
     """(input name, socket or value) of ``obj``'s light group beyond the frame, the jitter and the BRDF
-    direction, from the light's driven data (:func:`.light_data.light_nodes`). The OSL light script
-    takes the same values under the same names without spaces."""
-    light = obj.data
-    if light.type == "SUN":
-        return [("Rotation", data["rotation"]), ("Power", data["power"]), ("Angle", data["angle"])]
-    transform = [("Location", data["location"]), ("Rotation", data["rotation"]), ("Scale", data["scale"]),
-                 ("Power", data["power"]), ("Normalize", data["normalize"])]
-    if light.type in ("POINT", "SPOT"):
-        spot = light.type == "SPOT"
-        return transform + [("Radius", data["radius"]), ("Is Spot", 1.0 if spot else 0.0),
-                            ("Spot Size", data["spot_size"] if spot else math.pi),
-                            ("Spot Blend", data["spot_blend"] if spot else 0.0)]
-    size_y = data["size_y"] if light.shape in ("RECTANGLE", "ELLIPSE") else data["size"]
-    return transform + [("Size X", data["size"]), ("Size Y", size_y),
-                        ("Is Ellipse", 1.0 if light.shape in ("DISK", "ELLIPSE") else 0.0)]
+    direction (:data:`.light_inputs.LIGHT_INPUTS`, in its order), from the light's driven data
+    (:func:`.light_data.light_nodes`). The OSL light script takes the same values
+    (:func:`.light_inputs.osl_name`)."""
+    values = _input_values(obj.data, data)
+    return [(name, values[name]) for name in light_inputs.input_names(obj.data.type)]
 
 
 def _axis(b, rotation, axis):
@@ -125,9 +132,7 @@ def _cone_outputs(b, group, gout, frame, axis, half_angle, sin_half, radiance, j
 def sun_group():
     """A sun toward its +Z axis, of angle 2a: radiance S/(π sin²a), irradiance ≈ S (Cycles' sun)."""
     group, current = nodes.versioned_group(
-        SUN_GROUP, VERSION, _FRAME + [("Rotation", "NodeSocketVector"), ("Power", "NodeSocketFloat"),
-                                      ("Angle", "NodeSocketFloat"), ("Jitter", "NodeSocketVector"),
-                                      ("BRDF Direction", "NodeSocketVector")], _OUTPUTS)
+        SUN_GROUP, VERSION, _FRAME + light_inputs.sockets("SUN") + _DRAW, _OUTPUTS)
     if current:
         return group
     b = nodes.Builder(group)
@@ -145,11 +150,7 @@ def sphere_group():
     """A point or spot light of radius r: the cone asin(r/d) toward its centre, radiance P/(4π²r²)
     (without ``normalize``: P/π), × the spot's cone."""
     group, current = nodes.versioned_group(
-        SPHERE_GROUP, VERSION,
-        _FRAME + [("Location", "NodeSocketVector"), ("Rotation", "NodeSocketVector"), ("Scale", "NodeSocketVector"),
-                  ("Power", "NodeSocketFloat"), ("Radius", "NodeSocketFloat"), ("Normalize", "NodeSocketFloat", 1.0),
-                  ("Is Spot", "NodeSocketFloat"), ("Spot Size", "NodeSocketFloat"), ("Spot Blend", "NodeSocketFloat"),
-                  ("Jitter", "NodeSocketVector"), ("BRDF Direction", "NodeSocketVector")], _OUTPUTS)
+        SPHERE_GROUP, VERSION, _FRAME + light_inputs.sockets("SPHERE") + _DRAW, _OUTPUTS)
     if current:
         return group
     b = nodes.Builder(group)
@@ -194,11 +195,7 @@ def area_group():
     light's front) and Hit Density (the light's density there). Radiance: L_e = P/(π A) (without ``normalize``: P/π).
     """
     group, current = nodes.versioned_group(
-        AREA_GROUP, VERSION,
-        _FRAME + [("Location", "NodeSocketVector"), ("Rotation", "NodeSocketVector"), ("Scale", "NodeSocketVector"),
-                  ("Power", "NodeSocketFloat"), ("Size X", "NodeSocketFloat"), ("Size Y", "NodeSocketFloat"),
-                  ("Normalize", "NodeSocketFloat", 1.0), ("Is Ellipse", "NodeSocketFloat"),
-                  ("Jitter", "NodeSocketVector"), ("BRDF Direction", "NodeSocketVector")], _OUTPUTS)
+        AREA_GROUP, VERSION, _FRAME + light_inputs.sockets("AREA") + _DRAW, _OUTPUTS)
     if current:
         return group
     b = nodes.Builder(group)

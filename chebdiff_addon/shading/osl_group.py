@@ -31,7 +31,7 @@ from pathlib import Path
 
 import bpy
 
-from . import colour_space, light_data, light_groups, nodes, world_light
+from . import colour_space, light_data, light_groups, light_inputs, nodes, world_light
 
 SHADER_DIR = Path(__file__).resolve().parents[2] / "shaders" / "osl"
 HEADER = "chebdiff.h"
@@ -186,9 +186,9 @@ class _Builder:
 
 def _light_inputs(obj, data: dict) -> list:
     """The light script's inputs: its Type and the node path's light-group inputs
-    (:func:`.light_groups.shape_inputs`)."""
+    (:func:`.light_groups.shape_inputs`) under their OSL names (:func:`.light_inputs.osl_name`)."""
     return [("Type", LIGHT_TYPE_CODES[obj.data.type])] + [
-        (name.replace(" ", ""), value) for name, value in light_groups.shape_inputs(obj, data)]
+        (light_inputs.osl_name(name), value) for name, value in light_groups.shape_inputs(obj, data)]
 
 
 def terms(b: nodes.Builder, gin, scale, tables: dict, light_layouts: list, pairs: int) -> list:
