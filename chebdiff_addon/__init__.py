@@ -5,7 +5,10 @@ module below registers its own classes (or handlers) and is unregistered in reve
 """
 from __future__ import annotations
 
-from . import bake_job, batch, handlers, operators, panels, properties, scene_analysis, viewport
+from . import handlers
+from .bake import bake_worker, batch, scene_analysis
+from .shading import viewport
+from .ui import operators, panels, properties
 
 #: Registered in this order, unregistered in reverse.
 MODULES = (properties, operators, panels, batch, handlers, viewport)
@@ -17,7 +20,7 @@ def register():
 
 
 def unregister():
-    for job in list(bake_job.ACTIVE_JOBS.values()):
+    for job in list(bake_worker.ACTIVE_JOBS.values()):
         job.cancel()
     scene_analysis.cancel_pending_check()
     for module in reversed(MODULES):

@@ -12,17 +12,10 @@ from __future__ import annotations
 
 import bpy
 
-from . import (
-    bake_job,
-    contract,
-    diffraction_group,
-    field_notes,
-    light_loop,
-    material as skin,
-    scene_analysis,
-    table_images,
-    uv_check,
-)
+from .. import contract
+from ..bake import bake_worker, field_notes, scene_analysis
+from ..shading import diffraction_group, light_loop, skin_material, table_images
+from . import bake_text, uv_check
 
 
 def _progress(layout, fraction: float, text: str) -> None:
@@ -53,7 +46,7 @@ def draw_nanostructure(layout, s, material) -> None:
         row = box.row(align=True)
         row.prop(s, "filepath", text="")
         row.operator("chebdiff.import_heightfield", text="", icon='FILEBROWSER').material = material.name
-        info = bake_job.file_units_text(s)  # which scales come from the file, which from the settings
+        info = bake_text.file_units_text(s)  # which scales come from the file, which from the settings
         if info:
             _note(box, info, 'DRIVER_DISTANCE')
         preset = field_notes.skin_preset(s.filepath)
@@ -62,7 +55,7 @@ def draw_nanostructure(layout, s, material) -> None:
                          icon='PRESET').material = material.name
         box.prop(s, "override_units")
         col = box.column(align=True)
-        for prop, applies in zip(("pixel_size_um", "height_um"), bake_job.settings_in_use(s), strict=True):
+        for prop, applies in zip(("pixel_size_um", "height_um"), bake_text.settings_in_use(s), strict=True):
             row = col.column(align=True)
             row.enabled = applies
             _unit_row(row, s, prop, "µm")
@@ -81,7 +74,7 @@ def draw_appearance(layout, context, s, material) -> None:
     col.prop(s, "f0")
     col.prop(s, "orientation_deg")
     draw_scales(box, s)
-    if not skin.is_skin(material) or skin.BASE_NODE in material.node_tree.nodes:  # the skin's own base
+    if not skin_material.is_skin(material) or skin_material.BASE_NODE in material.node_tree.nodes:  # its own base
         box.prop(s, "base_color")
     obj = getattr(context, "active_object", None)
     if obj is not None and obj.type == 'MESH':
@@ -93,7 +86,7 @@ def draw_appearance(layout, context, s, material) -> None:
         if warning:
             _note(box, warning, 'ERROR')
     scene = context.scene
-    lights_used, left_out = skin.light_layouts(scene, material)
+    lights_used, left_out = skin_material.light_layouts(scene, material)
     count = len(lights_used)
     text = f"Lit by {count} light{'s' if count != 1 else ''} of the scene" if count else "No lights in the render"
     box.label(text=text, icon='LIGHT')
@@ -102,7 +95,7 @@ def draw_appearance(layout, context, s, material) -> None:
               'ERROR')
     _note(box, shadow_note(scene), 'INFO')
     box.prop(s, "soft_samples")
-    if skin.render_path(scene)[0] != "OSL":
+    if skin_material.render_path(scene)[0] != "OSL":
         box.prop(s, "light_sampling")
 
 
@@ -119,7 +112,7 @@ def draw_scales(layout, s) -> None:
 def shadow_note(scene) -> str:
     """Who shadows the term on this engine and Blender, in one line."""
     if scene.render.engine == "CYCLES":
-        path, mode = skin.render_path(scene)
+        path, mode = skin_material.render_path(scene)
         if path == "OSL" or diffraction_group.traces_shadows(path, mode):
             return ""
         return "Not shadowed here: Cycles shadows it from Blender 5.2 (or with OSL), EEVEE from 5.3"
@@ -150,9 +143,9 @@ def draw_quality(layout, s, material, record, running: bool) -> None:
     box.prop(s, "resolution")
     if record is not None:
         L = max(1, min(s.L, int(record.get("L", s.L))))
-        memory = bake_job.table_memory(record, L)
-        box.label(text=f"Texture memory {bake_job.format_bytes(memory['images'])}", icon='MEMORY')
-    job = bake_job.ACTIVE_JOBS.get(material.name)
+        memory = bake_worker.table_memory(record, L)
+        box.label(text=f"Texture memory {bake_text.format_bytes(memory['images'])}", icon='MEMORY')
+    job = bake_worker.ACTIVE_JOBS.get(material.name)
     row = box.row(align=True)
     if job is not None:
         _progress(row, job.fraction, f"Baking {job.fraction * 100:.0f}%  {job.message}")
@@ -182,7 +175,7 @@ def draw_diffraction(layout, context, material) -> None:
     s = material.chebdiff
     record = table_images.tables_record(material)
     row = layout.row(align=True)
-    if skin.is_skin(material):
+    if skin_material.is_skin(material):
         row.operator("chebdiff.apply_skin", icon='MATERIAL')
         row.operator("chebdiff.remove_skin", text="", icon='X')
     else:
@@ -190,7 +183,7 @@ def draw_diffraction(layout, context, material) -> None:
         row.operator("chebdiff.add_to_material", icon='ADD').material = material.name
     draw_nanostructure(layout, s, material)
     draw_appearance(layout, context, s, material)
-    draw_quality(layout, s, material, record, material.name in bake_job.ACTIVE_JOBS)
+    draw_quality(layout, s, material, record, material.name in bake_worker.ACTIVE_JOBS)
     if scene_settings is not None:
         layout.prop(scene_settings, "viewport_preview", icon='HIDE_OFF')
     row = layout.row()
@@ -216,13 +209,13 @@ def draw_advanced(layout, context, material) -> None:
             width_um, height_um = tiles["size_um"]
             col.label(text=f"Averaged over {tiles['count']} patches of {width_um:.3g} × {height_um:.3g} µm")
         L = max(1, min(s.L, int(record.get("L", s.L))))
-        memory = bake_job.table_memory(record, L)
-        col.label(text=f"Table data: {bake_job.format_bytes(memory['float32'])} float32, "
-                       f"{bake_job.format_bytes(memory['float16'])} float16")
+        memory = bake_worker.table_memory(record, L)
+        col.label(text=f"Table data: {bake_text.format_bytes(memory['float32'])} float32, "
+                       f"{bake_text.format_bytes(memory['float16'])} float16")
         if record.get("method") == "taylor" and record.get("meta", {}).get("digits_lost") is not None:
             col.label(text=f"The Taylor sum loses about {float(record['meta']['digits_lost']):.1f} digits "
                            "of precision")
-    draw_scene_fit(layout.box(), s, material, record, material.name in bake_job.ACTIVE_JOBS)
+    draw_scene_fit(layout.box(), s, material, record, material.name in bake_worker.ACTIVE_JOBS)
 
 
 def draw_scene_fit(box, s, material, record, running: bool) -> None:

@@ -1,4 +1,4 @@
-"""Operators (thin: the logic lives in :mod:`.bake_job` and :mod:`.table_images`).
+"""Operators (thin: the logic lives in :mod:`..bake` and :mod:`..shading`).
 
 - ``chebdiff.import_heightfield``: choose a height-field file (sets source = FILE).
 - ``chebdiff.bake``: bake the tables. Interactive: modal, a worker thread computes,
@@ -10,7 +10,7 @@
   pick the smallest L meeting the tolerance.
 - ``chebdiff.check_coverage``: fraction of the current frame's directions outside the
   baked domain (stored on the material, shown by the panel).
-- ``chebdiff.add_lab_setup``: the paper's Figure 1 lab setup (:func:`.screen.make_lab_setup`)
+- ``chebdiff.add_lab_setup``: the paper's Figure 1 lab setup (:func:`.diffraction_screen.make_lab_setup`)
   for the material's tables.
 - ``chebdiff.cancel_bake``: cancel a running bake (panel button).
 - ``chebdiff.apply_skin``: "Add Diffraction Skin" to the selected objects.
@@ -29,19 +29,12 @@ import bpy
 from bpy.props import BoolProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from ..precompute.readers import SUPPORTED_EXTENSIONS
-from ..precompute.tablefile import TableFileError, load_tables
-from . import (
-    assignment,
-    bake_job,
-    contract,
-    field_notes,
-    material as skin,
-    scene_analysis,
-    screen,
-    table_images,
-    uv_check,
-)
+from ...precompute.readers import SUPPORTED_EXTENSIONS
+from ...precompute.tablefile import TableFileError, load_tables
+from .. import contract
+from ..bake import assignment, bake_results, bake_settings, bake_worker, field_notes, scene_analysis
+from ..shading import diffraction_screen, skin_material, table_images
+from . import bake_text, uv_check
 
 SHADEABLE_TYPES = {'MESH', 'CURVE', 'SURFACE', 'META', 'FONT'}
 
@@ -102,17 +95,17 @@ class CHEBDIFF_OT_import_heightfield(bpy.types.Operator, ImportHelper):
         settings = material.chebdiff
         units = ""
         if self.check:
-            candidate = bake_job.BakeSettings(source='FILE', filepath=path, override_units=settings.override_units,
+            candidate = bake_settings.BakeSettings(source='FILE', filepath=path, override_units=settings.override_units,
                                               pixel_size_um=settings.pixel_size_um, height_um=settings.height_um)
             try:
-                field, messages = bake_job.load_field(candidate)
-            except bake_job.BakeError as exc:
+                field, messages = bake_settings.load_field(candidate)
+            except bake_settings.BakeError as exc:
                 settings.last_error = str(exc)
                 self.report({'ERROR'}, str(exc))
                 return {'CANCELLED'}
             for message in messages:
                 self.report({'WARNING'}, message)
-            units = bake_job.units_text(bake_job.cached_file_units(path), settings.override_units) + "; "
+            units = bake_text.units_text(bake_settings.cached_file_units(path), settings.override_units) + "; "
         settings.filepath = self.filepath
         settings.source = 'FILE'
         settings.last_error = ""
@@ -153,7 +146,7 @@ class _ModalBake:
     def _start_modal(self, context, job):
         self.material = job.material_name
         self._job = job
-        bake_job.ACTIVE_JOBS[job.material_name] = job
+        bake_worker.ACTIVE_JOBS[job.material_name] = job
         job.start()
         wm = context.window_manager
         wm.progress_begin(0, 100)
@@ -189,7 +182,7 @@ class _ModalBake:
         wm.progress_end()
         self._status(context, None)
         job = self._job
-        level, message = bake_job.finish_job(bake_job.find_material(job), job)
+        level, message = bake_results.finish_job(bake_worker.find_material(job), job)
         self.report({level}, message)
         redraw_panels(context)
         return {'CANCELLED'} if level == 'ERROR' or job.state == 'CANCELLED' else {'FINISHED'}
@@ -198,14 +191,14 @@ class _ModalBake:
         if self._job is not None:
             self._job.cancel()
             self._job.join(5.0)
-            bake_job.ACTIVE_JOBS.pop(self._job.material_name, None)
+            bake_worker.ACTIVE_JOBS.pop(self._job.material_name, None)
         if self._timer is not None:
             context.window_manager.event_timer_remove(self._timer)
             context.window_manager.progress_end()
 
 
 def _sync_progress(material):
-    return bake_job.stdout_progress(f"bake {material.name}: ", steps=10)
+    return bake_worker.stdout_progress(f"bake {material.name}: ", steps=10)
 
 
 class CHEBDIFF_OT_bake(_ModalBake, bpy.types.Operator):
@@ -228,10 +221,10 @@ class CHEBDIFF_OT_bake(_ModalBake, bpy.types.Operator):
         material = self._material(context)
         if material is None:
             return {'CANCELLED'}
-        if material.name in bake_job.ACTIVE_JOBS:
+        if material.name in bake_worker.ACTIVE_JOBS:
             self.report({'ERROR'}, f"a bake of {material.name!r} is already running")
             return {'CANCELLED'}
-        level, message = bake_job.bake_material(material, progress=_sync_progress(material), scene=context.scene)
+        level, message = bake_results.bake_material(material, progress=_sync_progress(material), scene=context.scene)
         self.report({level}, message)
         return {'CANCELLED'} if level == 'ERROR' else {'FINISHED'}
 
@@ -241,12 +234,12 @@ class CHEBDIFF_OT_bake(_ModalBake, bpy.types.Operator):
         material = self._material(context)
         if material is None:
             return {'CANCELLED'}
-        if material.name in bake_job.ACTIVE_JOBS:
+        if material.name in bake_worker.ACTIVE_JOBS:
             self.report({'ERROR'}, f"a bake of {material.name!r} is already running")
             return {'CANCELLED'}
         try:
-            job = bake_job.new_job(material, context.scene)
-        except bake_job.BakeError as exc:
+            job = bake_worker.new_job(material, context.scene)
+        except bake_settings.BakeError as exc:
             material.chebdiff.last_error = str(exc)
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
@@ -268,21 +261,20 @@ sharper colours), then use the lowest Quality that meets the error tolerance"""
         if material is None:
             self.report({'ERROR'}, "no material to fit (select an object wearing a Diffraction Skin)")
             return None, None
-        if material.name in bake_job.ACTIVE_JOBS:
+        if material.name in bake_worker.ACTIVE_JOBS:
             self.report({'ERROR'}, f"a bake of {material.name!r} is already running")
             return None, None
         s = material.chebdiff
-        previous = (s.method, s.max_L, s.domain)
-        if s.method != 'CHEBYSHEV':
-            s.method = 'CHEBYSHEV'
-            self.report({'INFO'}, "scene-fitted tables are Chebyshev tables: method set to Chebyshev")
-        if s.max_L > bake_job.MAX_CHEBYSHEV_L:
-            s.max_L = bake_job.MAX_CHEBYSHEV_L
-        s.domain = 'SCENE'
         try:
-            job = bake_job.new_job(material, context.scene)
-        except bake_job.BakeError as exc:
-            s.method, s.max_L, s.domain = previous
+            with bake_settings.restored_on_error(s, ("method", "max_L", "domain")):
+                if s.method != 'CHEBYSHEV':
+                    s.method = 'CHEBYSHEV'
+                    self.report({'INFO'}, "scene-fitted tables are Chebyshev tables: method set to Chebyshev")
+                if s.max_L > bake_settings.MAX_CHEBYSHEV_L:
+                    s.max_L = bake_settings.MAX_CHEBYSHEV_L
+                s.domain = 'SCENE'
+                job = bake_worker.new_job(material, context.scene)
+        except bake_settings.BakeError as exc:
             s.last_error = str(exc)
             self.report({'ERROR'}, str(exc))
             return material, None
@@ -299,7 +291,7 @@ sharper colours), then use the lowest Quality that meets the error tolerance"""
             return {'CANCELLED'}
         job.on_progress = _sync_progress(material)
         job.run()
-        level, message = bake_job.finish_job(bake_job.find_material(job), job)
+        level, message = bake_results.finish_job(bake_worker.find_material(job), job)
         if level != 'ERROR':
             message += f"; L = {material.chebdiff.L}"
         self.report({level}, message)
@@ -361,9 +353,9 @@ screen above it showing its diffraction pattern"""
         if material is None or not has_tables(material):
             self.report({'ERROR'}, "the lab setup needs a material with baked tables (Bake first)")
             return {'CANCELLED'}
-        strength = self.strength if self.strength > 0 else screen.DEFAULT_SCREEN_STRENGTH
+        strength = self.strength if self.strength > 0 else diffraction_screen.DEFAULT_SCREEN_STRENGTH
         try:
-            patch, beam, screen_obj, screen_material = screen.make_lab_setup(
+            patch, beam, screen_obj, screen_material = diffraction_screen.make_lab_setup(
                 context.scene, material, origin=tuple(context.scene.cursor.location),
                 incidence_deg=self.incidence_deg, screen_height=self.screen_height, screen_size=self.screen_size,
                 strength=strength, L=int(material.chebdiff.L), collection=context.collection)
@@ -390,7 +382,7 @@ class CHEBDIFF_OT_cancel_bake(bpy.types.Operator):
 
     def execute(self, context):
         material = target_material(context, self.material)
-        job = bake_job.ACTIVE_JOBS.get(material.name) if material is not None else None
+        job = bake_worker.ACTIVE_JOBS.get(material.name) if material is not None else None
         if job is None:
             self.report({'WARNING'}, "no bake is running")
             return {'CANCELLED'}
@@ -406,7 +398,7 @@ class CHEBDIFF_OT_apply_skin(bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     material: StringProperty(name="Material", description="Material to use (created if missing)",
-                             default=bake_job.DEFAULT_MATERIAL_NAME)
+                             default=bake_results.DEFAULT_MATERIAL_NAME)
     new_material: BoolProperty(name="New Material", description="Always create a new material", default=False)
     bake: BoolProperty(name="Bake", description="Bake the tables if the material has none", default=True)
 
@@ -419,15 +411,15 @@ class CHEBDIFF_OT_apply_skin(bpy.types.Operator):
         if not objects:
             self.report({'ERROR'}, "select a mesh (or curve, text, surface) object")
             return {'CANCELLED'}
-        name = self.material or bake_job.DEFAULT_MATERIAL_NAME
+        name = self.material or bake_results.DEFAULT_MATERIAL_NAME
         material = None if self.new_material else bpy.data.materials.get(name)
         if material is None:
             material = bpy.data.materials.new(name)
-            skin.new_skin_tree(material)
+            skin_material.new_skin_tree(material)
         else:
-            bake_job.ensure_skin(material)  # Blender's default nodes only: the ready layout; else added to
+            bake_results.ensure_skin(material)  # Blender's default nodes only: the ready layout; else added to
         for obj in objects:
-            skin.assign_material(obj, material)
+            skin_material.assign_material(obj, material)
         return _finish_skin(self, context, material, objects, self.bake)
 
 
@@ -437,14 +429,14 @@ def _finish_skin(op, context, material, objects, bake: bool):
     for warning in uv_check.skin_warnings(objects, material.chebdiff.uv_map):
         op.report({'WARNING'}, warning)
     if has_tables(material):
-        skin.refresh(material, context.scene, force=True)
+        skin_material.refresh(material, context.scene, force=True)
         op.report({'INFO'}, f"{material.name!r} on {names}")
         return {'FINISHED'}
     if not bake:
         op.report({'INFO'}, f"{material.name!r} on {names} (not baked yet: it renders no diffraction)")
         return {'FINISHED'}
     if bpy.app.background or context.window is None:
-        level, message = bake_job.bake_material(material, scene=context.scene)
+        level, message = bake_results.bake_material(material, scene=context.scene)
         op.report({level}, f"{material.name!r} on {names}: {message}")
         return {'CANCELLED'} if level == 'ERROR' else {'FINISHED'}
     bpy.ops.chebdiff.bake('INVOKE_DEFAULT', material=material.name)
@@ -468,10 +460,10 @@ class CHEBDIFF_OT_add_to_material(bpy.types.Operator):
         if material is None:
             self.report({'ERROR'}, "no material to add the diffraction to (select an object with a material)")
             return {'CANCELLED'}
-        if skin.is_skin(material):
+        if skin_material.is_skin(material):
             self.report({'INFO'}, f"{material.name!r} already has the diffraction group")
             return {'CANCELLED'}
-        skin.insert_into_tree(material)
+        skin_material.insert_into_tree(material)
         users = [o for o in context.scene.objects if any(sl.material == material for sl in o.material_slots)]
         return _finish_skin(self, context, material, users, self.bake)
 
@@ -494,20 +486,20 @@ class CHEBDIFF_OT_load_tables(bpy.types.Operator, ImportHelper):
         if material is None and not objects:
             self.report({'ERROR'}, f"{path}: no material or object to load the tables onto")
             return {'CANCELLED'}
-        if material is not None and bake_job.running_job(material) is not None:
+        if material is not None and bake_worker.running_job(material) is not None:
             return self._refuse(material, f"{path}: a bake of {material.name!r} is running and would replace "
                                           f"these tables when it finishes; cancel it or wait")
         slots, created = assignment.slots_of(objects), None
         try:
             tables = load_tables(path)  # the whole file checked before anything changes
             if material is None:  # a new material: never another object's
-                material = created = bpy.data.materials.new(bake_job.DEFAULT_MATERIAL_NAME)
+                material = created = bpy.data.materials.new(bake_results.DEFAULT_MATERIAL_NAME)
                 for obj in objects:
-                    skin.assign_material(obj, material)
-            bake_job.apply_tables(material, tables)  # every image computed before the first one changes
+                    skin_material.assign_material(obj, material)
+            bake_results.apply_tables(material, tables)  # every image computed before the first one changes
         except Exception as exc:  # never leave Blender in a bad state over a file
             assignment.restore(slots, created)
-            known = isinstance(exc, (TableFileError, bake_job.BakeError, ValueError))
+            known = isinstance(exc, (TableFileError, bake_settings.BakeError, ValueError))
             reason = str(exc) if known else f"cannot use these tables ({type(exc).__name__}: {exc})"
             return self._refuse(None if created else material,
                                 reason if reason.startswith(path) else f"{path}: {reason}")
@@ -550,18 +542,18 @@ nodes, links and values stay"""
         for obj in selected_shadeable(context):
             for slot in obj.material_slots:
                 material = slot.material
-                if material is None or not (skin.is_skin(material) or contract.TABLES_PROPERTY in material):
+                if material is None or not (skin_material.is_skin(material) or contract.TABLES_PROPERTY in material):
                     continue
-                if material.name in bake_job.ACTIVE_JOBS:
+                if material.name in bake_worker.ACTIVE_JOBS:
                     self.report({'WARNING'}, f"{material.name!r} is baking: cancel the bake first")
                     continue
-                if skin.is_untouched_skin(material):  # nothing of the artist's in it: the material goes
+                if skin_material.is_untouched_skin(material):  # nothing of the artist's in it: the material goes
                     whole.add(material.name)
                     slot.material = None
                 elif material.name not in taken_out:
                     taken_out.add(material.name)
-                    skin.take_out(material)
-        deleted = {name for name in whole if self.delete_unused and skin.delete_if_unused(name)}
+                    skin_material.take_out(material)
+        deleted = {name for name in whole if self.delete_unused and skin_material.delete_if_unused(name)}
         if not whole and not taken_out:
             self.report({'WARNING'}, "no diffraction on the selected objects")
             return {'CANCELLED'}
