@@ -21,4 +21,5 @@ selection=()
 if [ "$venv" != .venv ] && [ -z "${CHEBDIFF_ALL_TESTS:-}" ]; then
     selection=(-m "not slow or every_version")
 fi
-MESA_SHADER_CACHE_DISABLE=true exec "$venv/bin/python" -m pytest -q tests/blender "${selection[@]}" "$@"
+# TEST_JOBS pytest workers (pytest-xdist; make passes one per core, at most 4).
+MESA_SHADER_CACHE_DISABLE=true exec "$venv/bin/python" -m pytest -q -n "${TEST_JOBS:-2}" tests/blender "${selection[@]}" "$@"
