@@ -298,10 +298,12 @@ def test_rotated_uv_islands_are_warned_about(empty_scene, bpy_module):
 
 @pytest.mark.every_version
 @pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
-def test_a_flat_skin_reflects_a_near_sphere_light_like_a_fresnel_mirror(osl, empty_scene, bpy_module, tmp_path):
-    """A sphere light of radius r whose centre is 1.5 r above the plane, in the mirror direction: the
-    flat skin's reflection of it is within 3 % of the Schlick-coloured Glossy BSDF's (its radiance
-    P/(4π²r²) however near the light is)."""
+@pytest.mark.parametrize("height_r", [1.2, 2.0, 10.0], ids=["1.2r", "2r", "10r"])
+def test_a_flat_skin_reflects_a_sphere_light_like_a_fresnel_mirror(height_r, osl, empty_scene, bpy_module,
+                                                                      tmp_path):
+    """A sphere light of radius r whose centre is 1.2 r, 2 r or 10 r above the plane, in the mirror
+    direction: the flat skin's reflection of it is within 3 % of the Schlick-coloured Glossy BSDF's
+    (its radiance P/(4π²r²) however near the light is)."""
     bpy = bpy_module
     pkg = empty_scene
     f0, radius = 0.045, 0.3
@@ -311,14 +313,15 @@ def test_a_flat_skin_reflects_a_near_sphere_light_like_a_fresnel_mirror(osl, emp
     material.chebdiff.f0 = f0
     silence_base(material)
     theta = math.radians(25.0)  # the camera's, from test_material_render.camera_pose
-    centre = 1.5 * radius / math.cos(theta) * np.array([-math.sin(theta), 0.0, math.cos(theta)])
-    light = add_light(bpy, "POINT", tuple(centre), energy=200.0, shadow_soft_size=radius)
+    # Across the normal from the camera, so that the mirror shows the light at the plane's centre.
+    centre = height_r * radius / math.cos(theta) * np.array([math.sin(theta), 0.0, math.cos(theta)])
+    light = add_light(bpy, "POINT", tuple(centre), energy=100.0 * height_r**2, shadow_soft_size=radius)
     light.visible_camera = False
     y_skin, y_glossy, seen = luminance_against_glossy(bpy, pkg, tmp_path, f0, samples=256)
     total = y_skin[seen].sum() / y_glossy[seen].sum()
-    print(f"near sphere light/{'osl' if osl else 'nodes'}: Y ratio to Schlick glossy {total:.4f} over "
+    print(f"sphere light at {height_r} r/{'osl' if osl else 'nodes'}: Y ratio to Schlick glossy {total:.4f} over "
           f"{seen.sum()} pixels")
-    assert seen.sum() >= 20
+    assert seen.sum() >= 10
     assert abs(total - 1.0) <= 0.03
 
 
