@@ -335,3 +335,131 @@ def test_a_value_typed_on_the_node_is_the_value_used(empty_scene, bpy_module, ta
     assert (s.strength, s.f0, s.orientation_deg) == pytest.approx((2.5, 0.06, 35.0))
     s.strength = 1.5
     assert node.inputs["Strength"].default_value == pytest.approx(1.5)
+
+
+# --------------------------------------------------------------------------- the noise an artist sees
+
+#: The noise scene's camera: location (m), tilt about X (rad), lens (mm, on a 36 mm sensor).
+NOISE_CAMERA = ((0.0, -4.0, 1.6), np.radians(75.0), 50.0)
+SPHERE_CENTRE, SPHERE_RADIUS = np.array([0.0, 0.0, 0.6]), 0.6
+FLOOR_HALF = 4.0
+#: The roughness of the glossy Principled the skin's noise is also compared with (printed only).
+GLOSSY_ROUGHNESS = 0.1
+
+
+def sphere_distance(origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Distance along unit ``directions`` from ``origins`` to the sphere, ∞ where a ray misses it."""
+    offset = origins - SPHERE_CENTRE
+    b = np.einsum("...i,...i", offset, directions)
+    c = np.einsum("...i,...i", offset, offset) - SPHERE_RADIUS ** 2
+    near = -b - np.sqrt(np.maximum(b * b - c, 0.0))
+    return np.where((b * b > c) & (near > 1e-6), near, np.inf)
+
+
+def sphere_and_mirror_pixels(size: int) -> tuple[np.ndarray, np.ndarray]:
+    """(the pixels that see the sphere, the floor pixels whose mirror direction meets it): the camera's
+    pixel-centre rays against the sphere and the floor z = 0; (size, size), row 0 at the bottom."""
+    location, tilt, lens = NOISE_CAMERA
+    centres = ((np.arange(size) + 0.5) / size * 2.0 - 1.0) * 0.5 * 36.0 / lens
+    x, y = np.meshgrid(centres, centres)
+    turn = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(tilt), -np.sin(tilt)], [0.0, np.sin(tilt), np.cos(tilt)]])
+    rays = np.stack([x, y, -np.ones_like(x)], axis=-1) @ turn.T
+    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    origins = np.broadcast_to(np.asarray(location), rays.shape)
+    to_sphere = sphere_distance(origins, rays)
+    to_floor = np.where(rays[..., 2] < 0.0, -location[2] / np.minimum(rays[..., 2], -1e-12), np.inf)
+    points = origins + np.where(np.isfinite(to_floor), to_floor, 0.0)[..., None] * rays
+    on_floor = (to_floor < to_sphere) & (np.abs(points[..., :2]) < FLOOR_HALF).all(axis=-1)
+    mirrored = rays * np.array([1.0, 1.0, -1.0])
+    return np.isfinite(to_sphere), on_floor & np.isfinite(sphere_distance(points, mirrored))
+
+
+def glossy_floor_scene(bpy, osl: bool, size: int):
+    """A sphere on a glossy floor (a metallic Principled of roughness 0.2) under a 1 m area light,
+    seen by :data:`NOISE_CAMERA` at 16 samples; the sphere is selected and active."""
+    scene = bpy.context.scene
+    use_engine(scene, "OSL" if osl else "NODES")
+    scene.cycles.samples = 16
+    scene.cycles.use_adaptive_sampling = False
+    scene.cycles.use_denoising = False
+    scene.render.resolution_x = scene.render.resolution_y = size
+    bpy.ops.mesh.primitive_plane_add(size=2.0 * FLOOR_HALF)
+    floor = node_material(bpy, "Glossy Floor")
+    bsdf = floor.node_tree.nodes["Principled BSDF"]
+    bsdf.inputs["Metallic"].default_value = 1.0
+    bsdf.inputs["Roughness"].default_value = 0.2
+    bpy.context.active_object.data.materials.append(floor)
+    add_light(bpy, "AREA", (1.5, -1.0, 2.5), (0.6, 0.3, 0.0), energy=300.0, size=1.0)
+    location, tilt, lens = NOISE_CAMERA
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    camera.data.lens, camera.data.sensor_width = lens, 36.0
+    camera.location, camera.rotation_euler = location, (tilt, 0.0, 0.0)
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=SPHERE_RADIUS, location=tuple(SPHERE_CENTRE))
+    bpy.ops.object.shade_smooth()
+    return bpy.context.active_object
+
+
+def principled_base(skin, roughness: float | None = None):
+    """A copy of ``skin`` rendering its Principled base alone, with Blender's default specular level
+    (0.5, which the term replaces in the skin), at the base's roughness or ``roughness``."""
+    material = skin.copy()
+    tree = material.node_tree
+    base = tree.nodes["chebdiff Base"]
+    base.inputs["Specular IOR Level"].default_value = 0.5
+    if roughness is not None:
+        base.inputs["Roughness"].default_value = roughness
+    tree.links.new(base.outputs[0], tree.nodes["chebdiff Output"].inputs["Surface"])
+    return material
+
+
+#: The frames of a static shot with an animated Cycles seed: the seed is the frame.
+FRAMES = range(1, 9)
+
+
+def seed_renders(bpy, path: Path) -> list[np.ndarray]:
+    """The scene rendered once per frame of :data:`FRAMES`, with that frame's seed."""
+    images = []
+    for seed in FRAMES:
+        bpy.context.scene.cycles.seed = seed
+        images.append(render_pixels(bpy, path.with_name(f"{path.stem}_{seed}.exr")))
+    return images
+
+
+def frame_change(images: list[np.ndarray], pixels: np.ndarray) -> float:
+    """Mean squared difference between consecutive frames over ``pixels`` (twice a render's pixel
+    variance), averaged over the shot: one pair of frames alone spreads over a factor of 4 here."""
+    return float(np.mean([((a[pixels] - b[pixels]) ** 2).mean()
+                          for a, b in zip(images[:-1], images[1:], strict=True)]))
+
+
+@pytest.mark.xfail(raises=AssertionError, strict=True,
+                   reason="the skin as created is glossy: its narrow lobes under a 1 m area light are integrated "
+                          "by one light point and one BRDF draw of white noise per render sample, against the "
+                          "Principled base's broad roughness-0.5 lobe (README, 'At a glance')")
+@pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
+def test_the_skin_is_no_noisier_than_its_principled_base(osl, empty_scene, bpy_module, tmp_path):
+    """At 16 samples a skin as created (*Add Diffraction Skin*, default bake) against its Principled
+    base alone with Blender's default specular level: the glossy floor's reflection of it and its
+    own pixels from frame to frame of a static shot with an animated seed are each within 1.5× as
+    noisy. Also printed: the same against a glossy Principled (roughness 0.1)."""
+    bpy = bpy_module
+    sphere = glossy_floor_scene(bpy, osl, size=48)
+    assert bpy.ops.chebdiff.apply_skin(new_material=True) == {"FINISHED"}
+    skin = sphere.active_material
+    assert skin.cycles.emission_sampling == "NONE" and skin.chebdiff.status == "DONE"
+    on_sphere, in_mirror = sphere_and_mirror_pixels(48)
+    assert on_sphere.sum() >= 100 and in_mirror.sum() >= 30
+    renders = {"skin": seed_renders(bpy, tmp_path / "skin.exr")}
+    for name, roughness in (("base", None), ("glossy", GLOSSY_ROUGHNESS)):
+        sphere.data.materials[0] = principled_base(skin, roughness)
+        renders[name] = seed_renders(bpy, tmp_path / f"{name}.exr")
+    ratios = {}
+    for what, pixels in (("the floor's reflection", in_mirror), ("the skin's frame-to-frame change", on_sphere)):
+        noise = {name: frame_change(images, pixels) for name, images in renders.items()}
+        ratios[what] = noise["skin"] / noise["base"]
+        print(f"{what} ({'osl' if osl else 'nodes'}, {pixels.sum()} pixels): skin {noise['skin']:.3e}, Principled "
+              f"base {noise['base']:.3e}, ratio {ratios[what]:.2f}; glossy Principled {noise['glossy']:.3e}, "
+              f"ratio {noise['skin'] / noise['glossy']:.2f}")
+    assert all(ratio <= 1.5 for ratio in ratios.values()), ratios
