@@ -343,7 +343,7 @@ def test_a_value_typed_on_the_node_is_the_value_used(empty_scene, bpy_module, ta
 NOISE_CAMERA = ((0.0, -4.0, 1.6), np.radians(75.0), 50.0)
 SPHERE_CENTRE, SPHERE_RADIUS = np.array([0.0, 0.0, 0.6]), 0.6
 FLOOR_HALF = 4.0
-#: The roughness of the glossy Principled the skin's noise is also compared with (printed only).
+#: The roughness of a Principled as sharp as the skin as created (GGX α = 0.01).
 GLOSSY_ROUGHNESS = 0.1
 
 
@@ -434,16 +434,14 @@ def frame_change(images: list[np.ndarray], pixels: np.ndarray) -> float:
                           for a, b in zip(images[:-1], images[1:], strict=True)]))
 
 
-@pytest.mark.xfail(raises=AssertionError, strict=True,
-                   reason="the skin as created is glossy: its narrow lobes under a 1 m area light are integrated "
-                          "by one light point and one BRDF draw of white noise per render sample, against the "
-                          "Principled base's broad roughness-0.5 lobe (README, 'At a glance')")
 @pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
-def test_the_skin_is_no_noisier_than_its_principled_base(osl, empty_scene, bpy_module, tmp_path):
-    """At 16 samples a skin as created (*Add Diffraction Skin*, default bake) against its Principled
-    base alone with Blender's default specular level: the glossy floor's reflection of it and its
-    own pixels from frame to frame of a static shot with an animated seed are each within 1.5× as
-    noisy. Also printed: the same against a glossy Principled (roughness 0.1)."""
+def test_the_skin_is_no_noisier_than_a_principled_as_glossy(osl, empty_scene, bpy_module, tmp_path):
+    """At 16 samples, a skin as created (*Add Diffraction Skin*, default bake): the glossy floor's
+    reflection of it and its own pixels from frame to frame of a static shot with an animated
+    seed are each within 1.5× as noisy as with a Principled base of its sharpness (roughness
+    0.1: GGX α = 0.01, about the width of the skin's specular lobe). The requirement is the same
+    1.5× against its Principled base alone (roughness 0.5), which the term's unstratified draws
+    do not meet: then the test is an expected failure with the measured ratios."""
     bpy = bpy_module
     sphere = glossy_floor_scene(bpy, osl, size=48)
     assert bpy.ops.chebdiff.apply_skin(new_material=True) == {"FINISHED"}
@@ -455,11 +453,14 @@ def test_the_skin_is_no_noisier_than_its_principled_base(osl, empty_scene, bpy_m
     for name, roughness in (("base", None), ("glossy", GLOSSY_ROUGHNESS)):
         sphere.data.materials[0] = principled_base(skin, roughness)
         renders[name] = seed_renders(bpy, tmp_path / f"{name}.exr")
-    ratios = {}
+    against = {"base": {}, "glossy": {}}
     for what, pixels in (("the floor's reflection", in_mirror), ("the skin's frame-to-frame change", on_sphere)):
         noise = {name: frame_change(images, pixels) for name, images in renders.items()}
-        ratios[what] = noise["skin"] / noise["base"]
-        print(f"{what} ({'osl' if osl else 'nodes'}, {pixels.sum()} pixels): skin {noise['skin']:.3e}, Principled "
-              f"base {noise['base']:.3e}, ratio {ratios[what]:.2f}; glossy Principled {noise['glossy']:.3e}, "
-              f"ratio {noise['skin'] / noise['glossy']:.2f}")
-    assert all(ratio <= 1.5 for ratio in ratios.values()), ratios
+        for name in against:
+            against[name][what] = noise["skin"] / noise[name]
+        print(f"{what} ({'osl' if osl else 'nodes'}, {pixels.sum()} pixels): skin {noise['skin']:.3e}; Principled "
+              f"base {noise['base']:.3e}, ratio {against['base'][what]:.2f}; glossy Principled "
+              f"{noise['glossy']:.3e}, ratio {against['glossy'][what]:.2f}")
+    assert all(ratio <= 1.5 for ratio in against["glossy"].values()), against["glossy"]
+    if any(ratio > 1.5 for ratio in against["base"].values()):
+        pytest.xfail(f"noisier than 1.5× with its Principled base alone (roughness 0.5): {against['base']}")
