@@ -11,6 +11,9 @@ normal, and a material the artist never loses.
   background mode (``bpy.ops.ed.undo`` needs a window), so the tests check that every operator that
   changes the material registers with ``UNDO`` and that what Remove leaves equals what was there.
 - A value typed on the group node is the value used: the settings read it and a rebake keeps it.
+- The noise an artist sees at 16 samples: a glossy floor's reflection of a sphere wearing the skin,
+  and the skin's pixels from frame to frame of a static shot with an animated seed, against a
+  Principled base (pixel masks from the camera's rays against the sphere and the floor).
 """
 from __future__ import annotations
 
