@@ -3,8 +3,9 @@
 
     .venv/bin/python benchmarks/light_sampling_noise.py [--blend demo.blend] [--samples 16]
         [--reference-samples 512] [--width 160 --height 120] [--frame 16] [--view demo|close-up]
+        [--path svm|osl]
 
-The demo's snake scene (Cycles on the CPU, SVM) is rendered once converged (*Every Light*,
+The demo's snake scene (Cycles on the CPU, SVM nodes or OSL) is rendered once converged (*Every Light*,
 ``--reference-samples``), then with *Every Light* at ``--samples`` and with *One Light* at the
 sample count that takes the same time (measured: its time per sample scaled to *Every Light*'s
 time). Prints each render's time and its RMSE against the converged render over the image, and
@@ -49,6 +50,7 @@ def main(argv=None) -> int:
     parser.add_argument("--height", type=int, default=120)
     parser.add_argument("--frame", type=int, default=16)
     parser.add_argument("--view", default="demo", choices=sorted(VIEWS))
+    parser.add_argument("--path", default="svm", choices=("svm", "osl"))
     args = parser.parse_args(argv)
 
     bpy, make_demo_blend, pkg, scene = open_demo(args.blend, args.frame, args.width, args.height)
@@ -60,7 +62,7 @@ def main(argv=None) -> int:
         make_demo_blend.look_at(scene.camera, target)
     scene.render.image_settings.file_format = "OPEN_EXR"
     scene.render.image_settings.color_depth = "32"
-    scene.cycles.shading_system = False
+    scene.cycles.shading_system = args.path == "osl"
     scene.cycles.use_denoising = False
     scene.cycles.use_adaptive_sampling = False
     skin = bpy.data.materials[make_demo_blend.SKIN]
@@ -81,7 +83,7 @@ def main(argv=None) -> int:
     def rmse(image):
         return float(np.sqrt(np.mean((image - reference) ** 2)))
 
-    print(f"light_sampling_noise: view={args.view} every-light {args.samples} spp {every_s:.2f} s "
+    print(f"light_sampling_noise: view={args.view} path={args.path} every-light {args.samples} spp {every_s:.2f} s "
           f"rmse={rmse(every):.5f}; one-light {samples_one} spp {one_s:.2f} s rmse={rmse(one):.5f}; "
           f"noise ratio one/every at equal time={rmse(one) / rmse(every):.3f} "
           f"({args.width}x{args.height}, reference {args.reference_samples} spp, Blender {bpy.app.version_string})",

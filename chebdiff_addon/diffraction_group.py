@@ -35,7 +35,6 @@ the group keep every node, link and value of their own.
 from __future__ import annotations
 
 import json
-import math
 
 import bpy
 
@@ -69,10 +68,6 @@ GAMUT_VERSION = 2
 FORMAT_VERSION = 6
 #: Scale of the shading position fed to the white noise that jitters light samples.
 JITTER_SCALE = 1.0e4
-#: With one light per sample, the share of the choice spread evenly over the lights; the rest
-#: follows each light's irradiance at the point, so a dim light in the mirror direction still
-#: comes up at least this often (÷ the light count).
-EVEN_CHOICE_SHARE = 0.25
 #: The largest luminance throughput (f cos θi / p) of one BRDF draw (:func:`capped_throughput`): an
 #: exact estimate is the albedo (≤ 1); the margin keeps the bias of a merely coarse density below
 #: 0.5 % (a white world's total, measured) while a draw 10–1000× off is cut.
@@ -361,12 +356,12 @@ def _irradiance_estimate(term: _Term, obj, data: dict, luminance):
     """A light's irradiance facing it at the shading point, its cone and shape ignored, × its colour's
     luminance (``lights.irradiance_at``, per point): what the light choice is weighted by."""
     b = term.b
-    kind = obj.data.type
+    spread = lights.falloff(obj.data.type)
     estimate = data["power"]
-    if kind != "SUN":
+    if spread:
         to_light = b.vmath("SUBTRACT", data["location"], term.position)
         d2 = b.math("MAXIMUM", b.vmath("DOT_PRODUCT", to_light, to_light), 1e-12)
-        estimate = b.math("DIVIDE", estimate, b.math("MULTIPLY", d2, math.pi if kind == "AREA" else 4.0 * math.pi))
+        estimate = b.math("DIVIDE", estimate, b.math("MULTIPLY", d2, spread))
     return b.math("MULTIPLY", b.math("MAXIMUM", estimate, 0.0),
                   b.math("MAXIMUM", b.vmath("DOT_PRODUCT", data["colour"], luminance), 0.0))
 
@@ -374,7 +369,7 @@ def _irradiance_estimate(term: _Term, obj, data: dict, luminance):
 def light_choice(term: _Term, lights_data: list, luminance) -> list:
     """One light per render sample: [(chosen, 1 / probability)] per light, ``chosen`` exactly 0 or 1.
 
-    The probability is (1 − s)·E_k / ΣE + s / n (``EVEN_CHOICE_SHARE`` s; E the irradiance estimate,
+    The probability is (1 − s)·E_k / ΣE + s / n (``lights.EVEN_CHOICE_SHARE`` s; E the irradiance estimate,
     all even where every E is 0); a white-noise ξ of the shading position picks the light whose
     share of [0, 1) holds it. Weighting the chosen light's term by 1/probability keeps the sum
     unbiased, and a Mix Shader whose factor is exactly 0 lets Cycles' SVM skip the others' nodes.
@@ -389,8 +384,8 @@ def light_choice(term: _Term, lights_data: list, luminance) -> list:
     xi = b.separate(_jitter(b, term.position, CHOICE_SEED))[0]
     choice, lower = [], None
     for k, estimate in enumerate(estimates):
-        share = b.math("MULTIPLY", b.math("DIVIDE", estimate, safe_total), 1.0 - EVEN_CHOICE_SHARE)
-        probability = b.select(lit, b.math("ADD", share, EVEN_CHOICE_SHARE / n), 1.0 / n)
+        share = b.math("MULTIPLY", b.math("DIVIDE", estimate, safe_total), 1.0 - lights.EVEN_CHOICE_SHARE)
+        probability = b.select(lit, b.math("ADD", share, lights.EVEN_CHOICE_SHARE / n), 1.0 / n)
         upper = b.math("ADD", lower, probability) if lower is not None else probability
         below_upper = b.math("LESS_THAN", xi, upper) if k < n - 1 else 1.0
         chosen = below_upper if lower is None else b.math("MULTIPLY", b.math("SUBTRACT", 1.0, b.math(
@@ -478,7 +473,8 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     ``path``: 'OSL' (:mod:`.osl_group`: script nodes, shadows traced) or 'NODES'; ``mode`` (the
     node path's): 'LINEAR' or 'MANUAL' (:mod:`.table_lookup`);
     ``soft_samples``: the light and BRDF draws per render sample for lights of visible size;
-    ``one_light``: the node path evaluates one light per render sample (:func:`light_choice`).
+    ``one_light``: one light per render sample (:func:`light_choice`; with OSL its scripts'
+    own choice, :func:`.osl_group.terms`).
     Built for EEVEE where it has the light loop (:func:`.light_loop.wanted`), the group also has
     the ``EEVEE Shader`` output.
     """
@@ -494,7 +490,7 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     pairs = pairs_needed(light_layouts, soft_samples, world is not None)
     eevee = None
     if tables["images"] and path == "OSL":
-        for mapped in osl_group.terms(b, gin, scale, tables, light_layouts, pairs):
+        for mapped in osl_group.terms(b, gin, scale, tables, light_layouts, pairs, one_light):
             terms.add_mapped(mapped)
     elif tables["images"]:
         to_rgb = xyz_group()
@@ -530,7 +526,7 @@ def build_record(tables: dict, light_layouts: list, path: str, mode: str, soft_s
         "world": world_light.source_signature(tables.get("world")),
         "meta": tables["meta"], "L": tables["L"], "path": path, "mode": mode, "soft_samples": soft_samples,
         "format": FORMAT_VERSION, "osl": osl_group.digest() if path == "OSL" else None,
-        "shadows": traces_shadows(path, mode), "one_light": bool(one_light and path == "NODES"),
+        "shadows": traces_shadows(path, mode), "one_light": bool(one_light),
         "light_loop": light_loop.wanted(mode),
         "space": colour.scene_working_space(),
         "lights": [lights.signature(obj, layout) for obj, layout in light_layouts],

@@ -36,8 +36,8 @@ from . import colour, light_samples, lights, nodes, world_light
 SHADER_DIR = Path(__file__).resolve().parents[1] / "shaders" / "osl"
 HEADER = "chebdiff.h"
 #: Seeds of the random numbers: BRDF draw j hashes DRAW_SEED + DRAW_STRIDE·j (+ 0…4), light k's
-#: sample j hashes LIGHT_SEED + DRAW_STRIDE·k + j (+ 0.5).
-DRAW_SEED, LIGHT_SEED, DRAW_STRIDE = 100.0, 1000.0, 10.0
+#: sample j hashes LIGHT_SEED + DRAW_STRIDE·k + j (+ 0.5), *One Light*'s choice CHOICE_SEED.
+DRAW_SEED, LIGHT_SEED, DRAW_STRIDE, CHOICE_SEED = 100.0, 1000.0, 10.0, 300.0
 #: Tables one series script sums (more tables chain more of them).
 SERIES_TABLES = 8
 #: The light script's Type for each light type.
@@ -191,44 +191,99 @@ def _light_inputs(obj, data: dict) -> list:
         (name.replace(" ", ""), value) for name, value in light_samples.shape_inputs(obj, data)]
 
 
-def terms(b: nodes.Builder, gin, scale, tables: dict, light_layouts: list, pairs: int) -> list:
+def _light_term(s: _Builder, k: int, obj, layout: str, data: dict, draws: list, open_sky: list):
+    """Light ``k``'s RGB term: its centre (layout POINT), or per BRDF draw its sample and the draw
+    by multiple importance sampling. ``open_sky``: per draw, where the world is not hidden by a
+    light so far; None leaves the light's scripts out of it (*One Light*, :func:`_open_sky`)."""
+    b = s.b
+    common = [*s.frame, ("View", s.view), *_light_inputs(obj, data), *s.grid]
+    if layout == "POINT":
+        sample = script_node(b, "chebdiff_light", common + [("Centre", 1)], label=f"Light {k} Sample")
+        term = s.term(sample.outputs["Light"], sample.outputs["Coordinate"],
+                      weighting=[("Radiance", sample.outputs["Radiance"]), ("Colour", data["colour"])],
+                      label=f"Light {k} Term")
+        return term.outputs["RGB"]
+    xyz, pairs = None, float(len(draws))
+    for j, (direction, draw_term) in enumerate(draws):
+        sample = script_node(b, "chebdiff_light", common + [
+            ("Centre", 0), ("Seed", LIGHT_SEED + DRAW_STRIDE * k + j), ("BRDFDirection", direction.outputs["World"]),
+            ("BRDFDensity", draw_term.outputs["Density"]), ("Pairs", pairs),
+            ("OpenSkyIn", open_sky[j] if open_sky is not None else 1.0)], label=f"Light {k} Sample {j}")
+        if open_sky is not None:
+            open_sky[j] = sample.outputs["OpenSky"]
+        term = s.term(sample.outputs["Light"], sample.outputs["Coordinate"], sample.outputs["PdfCoordinate"],
+                      weighting=[("Mis", 1), ("LightDensity", sample.outputs["LightDensity"]),
+                                 ("Radiance", sample.outputs["Radiance"]),
+                                 ("Addition", draw_term.outputs["CappedLookup"]),
+                                 ("AdditionWeight", sample.outputs["HitWeight"]), ("Partial", xyz),
+                                 ("Colour", data["colour"])],
+                      label=f"Light {k} Term {j}")
+        xyz = term.outputs["XYZ"]
+    return term.outputs["RGB"]
+
+
+#: The light script's inputs that say where its shape is (``chebdiff_light_hit``'s).
+SHAPE_INPUTS = {"Type", "Location", "Rotation", "Scale", "Radius", "Angle", "SizeX", "SizeY", "IsEllipse"}
+
+
+def _open_sky(b: nodes.Builder, shaped: list, draws: list) -> list:
+    """Per BRDF draw, 0 where it meets one of the lights ``shaped`` [(k, light, driven data)], else 1:
+    ``chebdiff_light_hit`` per light, which tests the shape alone, without a light's sample."""
+    open_sky = [1.0] * len(draws)
+    for k, obj, data in shaped:
+        shape = [(key, value) for key, value in _light_inputs(obj, data) if key in SHAPE_INPUTS]
+        for j, (direction, _) in enumerate(draws):
+            open_sky[j] = script_node(b, "chebdiff_light_hit", shape + [
+                ("BRDFDirection", direction.outputs["World"]), ("OpenSkyIn", open_sky[j])],
+                label=f"Light {k} Hit {j}").outputs["OpenSky"]
+    return open_sky
+
+
+def _one_light(b: nodes.Builder, s: _Builder, lights_data: list, rgb_of):
+    """*One Light*: the RGB of one light per render sample, weighted by 1/probability
+    (``chebdiff_light_choice``, the probabilities of :func:`.diffraction_group.light_choice`);
+    ``rgb_of(k)`` builds light k's term, which runs only when it is chosen."""
+    luminance = [float(x) for x in colour.working_luminance()]
+    estimates, total = [], None
+    for k, obj, data in lights_data:
+        node = script_node(b, "chebdiff_light_estimate", [
+            ("Location", data["location"]), ("Power", data["power"]), ("Falloff", lights.falloff(obj.data.type)),
+            ("Colour", data["colour"]), ("Luminance", luminance), ("TotalIn", total)], label=f"Light {k} Estimate")
+        estimates.append(node.outputs["Estimate"])
+        total = node.outputs["Total"]
+    lower = picked = None
+    for index, (k, _, _) in enumerate(lights_data):
+        node = script_node(b, "chebdiff_light_choice", [
+            ("Seed", CHOICE_SEED), ("Estimate", estimates[index]), ("Total", total), ("Count", len(lights_data)),
+            ("EvenShare", lights.EVEN_CHOICE_SHARE), ("Lower", lower if lower is not None else 0.0),
+            ("Last", int(index == len(lights_data) - 1)), ("RGB", rgb_of(k)), ("Partial", picked)],
+            label=f"Light {k} Choice")
+        lower, picked = node.outputs["Upper"], node.outputs["Sum"]
+    return picked
+
+
+def terms(b: nodes.Builder, gin, scale, tables: dict, light_layouts: list, pairs: int,
+          one_light: bool = False) -> list:
     """The RGB sockets of every light's term and the world's, each into the gamut × Strength × Mask.
 
     ``scale``: the shading point's scale (:func:`.scales.variation`: its orientation, strength and
     normal stand in for the group's); ``pairs``: the BRDF draws per render sample
-    (:func:`.diffraction_group.pairs_needed`).
+    (:func:`.diffraction_group.pairs_needed`); ``one_light``: one light per render sample
+    (:func:`_one_light`), whose term stands for all of them.
     """
     s = _Builder(b, gin, scale, tables)
     draws = [s.draw(j) for j in range(pairs)]
-    open_sky = [1.0] * pairs
-    out = []
-    for k, (obj, layout) in enumerate(light_layouts):
-        data = lights.light_nodes(b, k, obj)
-        common = [*s.frame, ("View", s.view), *_light_inputs(obj, data), *s.grid]
-        if layout == "POINT":
-            sample = script_node(b, "chebdiff_light", common + [("Centre", 1)], label=f"Light {k} Sample")
-            term = s.term(sample.outputs["Light"], sample.outputs["Coordinate"],
-                          weighting=[("Radiance", sample.outputs["Radiance"]), ("Colour", data["colour"])],
-                          label=f"Light {k} Term")
-            out.append(term.outputs["RGB"])
-            continue
-        xyz = None
-        for j, (direction, draw_term) in enumerate(draws):
-            sample = script_node(b, "chebdiff_light", common + [
-                ("Centre", 0), ("Seed", LIGHT_SEED + DRAW_STRIDE * k + j),
-                ("BRDFDirection", direction.outputs["World"]),
-                ("BRDFDensity", draw_term.outputs["Density"]), ("Pairs", float(pairs)), ("OpenSkyIn", open_sky[j])],
-                label=f"Light {k} Sample {j}")
-            open_sky[j] = sample.outputs["OpenSky"]
-            term = s.term(sample.outputs["Light"], sample.outputs["Coordinate"], sample.outputs["PdfCoordinate"],
-                          weighting=[("Mis", 1), ("LightDensity", sample.outputs["LightDensity"]),
-                                     ("Radiance", sample.outputs["Radiance"]),
-                                     ("Addition", draw_term.outputs["CappedLookup"]),
-                                     ("AdditionWeight", sample.outputs["HitWeight"]), ("Partial", xyz),
-                                     ("Colour", data["colour"])],
-                          label=f"Light {k} Term {j}")
-            xyz = term.outputs["XYZ"]
-        out.append(term.outputs["RGB"])
+    lights_data = [(k, obj, lights.light_nodes(b, k, obj)) for k, (obj, _) in enumerate(light_layouts)]
+    layouts = [layout for _, layout in light_layouts]
+    if one_light and len(lights_data) > 1:
+        shaped = [entry for entry, layout in zip(lights_data, layouts, strict=True) if layout == "SHAPE"]
+        open_sky = _open_sky(b, shaped, draws) if tables.get("world") is not None else [1.0] * pairs
+        out = [_one_light(b, s, lights_data, lambda k: _light_term(s, k, lights_data[k][1], layouts[k],
+                                                                    lights_data[k][2], draws, None))]
+    else:
+        open_sky = [1.0] * pairs
+        out = [_light_term(s, k, obj, layout, data, draws, open_sky)
+               for (k, obj, data), layout in zip(lights_data, layouts, strict=True)]
     world = tables.get("world")
     if world is not None:
         total = None

@@ -102,8 +102,7 @@ def draw_appearance(layout, context, s, material) -> None:
               'ERROR')
     _note(box, shadow_note(scene), 'INFO')
     box.prop(s, "soft_samples")
-    if skin.render_path(scene)[0] != "OSL":
-        box.prop(s, "light_sampling")
+    box.prop(s, "light_sampling")
 
 
 def draw_scales(layout, s) -> None:

@@ -319,7 +319,7 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
                                      "a cost that grows with the number of lights"),
                ('ONE', "One Light", "Each render sample evaluates one light, chosen by its brightness at the "
                                     "surface: the cost of one light however many there are, more noise per "
-                                    "sample (Cycles without Open Shading Language and EEVEE)")],
+                                    "sample")],
         default='ALL', update=_structure_update,
     )
     # --- the last bake (written by bake_job on the main thread) ------------------------

@@ -125,6 +125,66 @@ float chebdiff_visible(vector ray)
     return trace(P, ray / dist, "mindist", 1e-4, "maxdist", dist * (1.0 - 1e-5)) ? 0.0 : 1.0;
 }
 
+/* 1 − cos a as 2 sin²(a/2): exact in float down to the smallest cones. */
+float chebdiff_one_minus_cos(float half_angle)
+{
+    float s = sin(0.5 * half_angle);
+    return max(2.0 * s * s, 1e-30);
+}
+
+/* A sun's (Type 0) or a point or spot light's (Type 1) cone seen from P: its axis, half-angle a,
+ * sin a and the length (m) of its shadow rays. A sun's angle is 2a; a sphere of radius r at
+ * distance d subtends asin(r/d), a radius of 0 standing for 1e-6 d. */
+void chebdiff_cone(int type, vector location, vector rotation, float angle, float radius,
+                   output vector axis, output float half_angle, output float sin_half, output float distance)
+{
+    if (type == 0) {
+        axis = normalize(chebdiff_rotate(vector(0.0, 0.0, 1.0), rotation));
+        half_angle = max(0.5 * min(angle, 3.0), 1e-6);
+        sin_half = sin(half_angle);
+        distance = CHEBDIFF_FAR;
+        return;
+    }
+    vector to_light = location - P;
+    distance = sqrt(max(dot(to_light, to_light), 1e-12));
+    axis = to_light / distance;
+    /* sin a itself, not sin(asin(r/d)): OSL's asin loses digits for the smallest cones. */
+    sin_half = min(max(radius, 1e-6 * distance) / distance, 0.999);
+    half_angle = asin(sin_half);
+}
+
+/* An area light's (Type 2) axes, the direction it emits toward (its −Z), its width and height (m)
+ * and its area (m²; a disk or ellipse π/4 of its rectangle). */
+void chebdiff_area(vector rotation, vector scale, float size_x, float size_y, float is_ellipse,
+                   output vector axis_u, output vector axis_v, output vector emit,
+                   output float width, output float height, output float area)
+{
+    width = abs(scale[0]) * size_x;
+    height = abs(scale[1]) * size_y;
+    axis_u = normalize(chebdiff_rotate(vector(1.0, 0.0, 0.0), rotation));
+    axis_v = normalize(chebdiff_rotate(vector(0.0, 1.0, 0.0), rotation));
+    emit = -normalize(cross(axis_u, axis_v));
+    area = max(width * height * (is_ellipse > 0.5 ? M_PI / 4.0 : 1.0), 1e-12);
+}
+
+/* Where direction `ray` (world) from P meets the front of the area light at `location`: the
+ * light's solid-angle density there (0 where it misses), `hit_ray` the segment to that point. */
+float chebdiff_area_hit(vector ray, point location, vector axis_u, vector axis_v, vector emit, float width,
+                        float height, float area, float is_ellipse, output vector hit_ray)
+{
+    float facing = dot(ray, emit);
+    float front = facing < 0.0 ? 1.0 : 0.0;
+    float distance = dot(location - P, emit) / (front > 0.0 ? facing : -1.0);
+    point hit_point = P + ray * distance;
+    vector rel = hit_point - location;
+    float hs = dot(rel, axis_u) / max(0.5 * width, 1e-12);
+    float ht = dot(rel, axis_v) / max(0.5 * height, 1e-12);
+    float inside = is_ellipse > 0.5 ? (hs * hs + ht * ht < 1.0) : (abs(hs) < 1.0 && abs(ht) < 1.0);
+    float hit = front * (distance > 0.0 ? 1.0 : 0.0) * inside;
+    hit_ray = hit_point - P;
+    return hit * distance * distance / (area * max(-facing, 1e-12));
+}
+
 /* XYZ (illuminant E) → the working space: three rows. */
 color chebdiff_to_working(vector xyz, vector row0, vector row1, vector row2)
 {

@@ -20,6 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_material_render import (  # noqa: E402
     L_USED,
     STRENGTH,
+    SUN_THETA_DEG,
     bake_tables,
     build_scene,
     compare,
@@ -184,13 +185,15 @@ def test_point_like_lights_match_the_specification(case, osl, empty_scene, bpy_m
     assert result["peak"] > 0.01 and result["ok"], result
 
 
-def test_one_light_per_sample_converges_to_every_light(empty_scene, bpy_module, tables, tmp_path):
-    """Light Sampling "One Light": each render sample evaluates one of four point-like lights (its term
-    behind a Mix Shader whose factor is exactly 0 or 1) weighted by 1/probability; over many samples the
-    render converges to the "Every Light" render, which is exact in one sample."""
+@pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
+def test_one_light_per_sample_converges_to_every_light(osl, empty_scene, bpy_module, tables, tmp_path):
+    """Light Sampling "One Light": each render sample evaluates one of four point-like lights (nodes:
+    its term behind a Mix Shader whose factor is exactly 0 or 1; OSL: inside a choice script's branch)
+    weighted by 1/probability; over many samples the render converges to the "Every Light" render,
+    which is exact in one sample."""
     bpy = bpy_module
     pkg = empty_scene
-    material, _ = scene_without_sun(bpy, pkg, tables, size=16)
+    material, _ = scene_without_sun(bpy, pkg, tables, osl=osl, size=16)
     silence_base(material)
     scene = bpy.context.scene
     for case in ("point", "spot", "sun", "area"):
@@ -200,9 +203,13 @@ def test_one_light_per_sample_converges_to_every_light(empty_scene, bpy_module, 
     every = render_pixels(bpy, tmp_path / "every.exr")
     material.chebdiff.light_sampling = "ONE"
     pkg.chebdiff_addon.material_sync.sync_scene(scene)
-    mixes = [n for n in diffraction_tree(material).nodes if n.bl_idname == "ShaderNodeMixShader"
-             and n.inputs[0].is_linked and n.inputs[2].is_linked and not n.inputs[1].is_linked]
-    assert len(mixes) == 4
+    tree = diffraction_tree(material)
+    if osl:
+        gates = [n for n in tree.nodes if n.label.endswith(" Choice") and n.inputs["RGB"].is_linked]
+    else:
+        gates = [n for n in tree.nodes if n.bl_idname == "ShaderNodeMixShader"
+                 and n.inputs[0].is_linked and n.inputs[2].is_linked and not n.inputs[1].is_linked]
+    assert len(gates) == 4
     scene.cycles.samples = 1
     one_sample = render_pixels(bpy, tmp_path / "one-sample.exr")
     scene.cycles.samples = 1024
@@ -212,10 +219,80 @@ def test_one_light_per_sample_converges_to_every_light(empty_scene, bpy_module, 
     y_every, y_one = every[hit] @ weights, converged[hit] @ weights
     error = np.quantile(np.abs(y_one - y_every), 0.95) / np.quantile(y_every, 0.995)
     ratio = y_one.sum() / y_every.sum()
-    print(f"one light per sample: p95 |ΔY| {error:.2%} of p99.5, total ratio {ratio:.4f}; "
-          f"one sample: total ratio {(one_sample[hit] @ weights).sum() / y_every.sum():.3f}")
+    print(f"one light per sample ({'osl' if osl else 'nodes'}): p95 |ΔY| {error:.2%} of p99.5, total ratio "
+          f"{ratio:.4f}; one sample: total ratio {(one_sample[hit] @ weights).sum() / y_every.sum():.3f}")
     assert not np.allclose(one_sample, every, rtol=1e-3, atol=1e-6)  # one sample sees one light
     assert np.isfinite(converged).all() and abs(ratio - 1) <= 0.02 and error <= 0.03
+
+
+#: A script in light k's chain that leaves a message when OSL runs it, and one after the chains whose
+#: colour is how many of those messages it finds: the number of light chains run per shading sample.
+#: (max(In, −1e30) rather than In: OSL bypasses a layer that only copies an input to an output, and
+#: reading In inside the condition runs the chains before the messages are looked up.)
+LIGHT_PROBE = """shader chebdiff_light_probe(color In = color(0.0), int Index = 0, output color Out = color(0.0))
+{
+    setmessage(format("chebdiff_probe_%d", Index), 1.0);
+    Out = max(In, color(-1e30));
+}
+"""
+COUNT_PROBE = """shader chebdiff_count_probe(color In = color(0.0), int Lights = 0, output color Out = color(0.0))
+{
+    float runs = 0.0;
+    if (In[1] > -1e30) {
+        for (int k = 0; k < Lights; k++) {
+            float ran = 0.0;
+            if (getmessage(format("chebdiff_probe_%d", k), ran))
+                runs += ran;
+        }
+    }
+    Out = color(runs);
+}
+"""
+
+
+def insert_probe(bpy, tree, socket, source: str, **values) -> None:
+    """The script ``source`` between the input ``socket`` and its link, with these input values."""
+    import cycles.osl
+
+    name = source.split("(")[0].split()[-1]
+    text = bpy.data.texts.get(name) or bpy.data.texts.new(name)
+    text.from_string(source)
+    probe = tree.nodes.new("ShaderNodeScript")
+    probe.mode, probe.script = "INTERNAL", text
+    assert cycles.osl.update_script_node(probe, lambda *_: None)
+    for key, value in values.items():
+        probe.inputs[key].default_value = value
+    tree.links.new(socket.links[0].from_socket, probe.inputs["In"])
+    tree.links.new(probe.outputs["Out"], socket)
+
+
+def test_one_light_runs_one_light_per_sample_with_osl(empty_scene, bpy_module, tables, tmp_path):
+    """With OSL and One Light, the scripts of exactly one light run per shading sample: a probe script
+    in each light's chain, before its choice script, leaves a message when OSL runs it, and the term's
+    colour is replaced by the number of messages found after the choice (4 if every chain ran)."""
+    bpy = bpy_module
+    pkg = empty_scene
+    material, _ = scene_without_sun(bpy, pkg, tables, osl=True, size=8)
+    silence_base(material)
+    scene = bpy.context.scene
+    for case in ("point", "spot", "sun", "area"):
+        kind, location, rotation, settings = POINT_LIKE[case]
+        add_light(bpy, kind, location, rotation, **settings)
+    scene.cycles.samples = 4
+    material.chebdiff.light_sampling = "ONE"
+    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    tree = diffraction_tree(material)
+    choices = [n for n in tree.nodes if n.label.endswith(" Choice")]
+    assert len(choices) == 4
+    for k, choice in enumerate(choices):
+        insert_probe(bpy, tree, choice.inputs["RGB"], LIGHT_PROBE, Index=k)
+    emission = next(link.to_node for link in choices[-1].outputs["Sum"].links
+                    if link.to_node.bl_idname == "ShaderNodeEmission")
+    insert_probe(bpy, tree, emission.inputs["Color"], COUNT_PROBE, Lights=4)
+    _, _, _, hit = geometry(8)
+    runs = render_pixels(bpy, tmp_path / "runs.exr")[hit]
+    print(f"light chains run per shading sample, One Light with OSL: {np.unique(runs.round(4))}")
+    assert np.allclose(runs, 1.0)
 
 
 def shaped_reference(tables, light, points, frame, view, n=96):
@@ -293,6 +370,38 @@ def test_lights_of_visible_size_converge_to_their_integral(case, osl, empty_scen
     print(f"{case}/{'osl' if osl else 'nodes'}: p95 |ΔY| {error:.2%} of p99.5 after 1024 samples, "
           f"total Y ratio {ratio:.4f}")
     assert error <= 0.03 and abs(ratio - 1) <= 0.02
+
+
+@pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
+def test_one_light_with_lights_of_visible_size_and_the_world(osl, empty_scene, bpy_module, tables, tmp_path):
+    """One Light where the lights are integrated over their shape and the world is seen behind them
+    (a large area light in the mirror direction, as bright as the uniform world, and a sphere): after 1024
+    samples it agrees with Every Light, so the world stays hidden behind the lights not chosen
+    (seen through the area light, it would double the highlight)."""
+    bpy = bpy_module
+    pkg = empty_scene
+    material, _ = scene_without_sun(bpy, pkg, tables, osl=osl, size=12)
+    scene = bpy.context.scene
+    scene.world.node_tree.nodes["Background"].inputs["Color"].default_value = (5.0, 5.0, 5.0, 1.0)
+    theta = math.radians(SUN_THETA_DEG)
+    add_light(bpy, "AREA", (2.0 * math.sin(theta), 0.0, 2.0 * math.cos(theta)), (0.0, theta, 0.0),
+              size=4.0, energy=5.0 * math.pi * 16.0)  # radiance P/(πA) = 5, over much of the lobe
+    kind, location, rotation, settings = SHAPED["sphere"]
+    add_light(bpy, kind, location, rotation, **settings)
+    material.chebdiff.soft_samples = 2
+    silence_base(material)
+    scene.cycles.samples = 1024
+    renders = {}
+    for mode in ("ALL", "ONE"):
+        material.chebdiff.light_sampling = mode
+        pkg.chebdiff_addon.material.refresh(material, scene)
+        assert any(n.name == "BRDF Draw 0" for n in diffraction_tree(material).nodes)
+        renders[mode] = render_pixels(bpy, tmp_path / f"{mode}.exr")
+    _, _, _, hit = geometry(12)
+    error, ratio = luminance_error(renders["ONE"], renders["ALL"], hit)
+    print(f"one light, shapes and world ({'osl' if osl else 'nodes'}): p95 |ΔY| {error:.2%} of p99.5, "
+          f"total ratio {ratio:.4f}")
+    assert np.isfinite(renders["ONE"]).all() and abs(ratio - 1) <= 0.02 and error <= 0.03
 
 
 # --------------------------------------------------------------------------- the world
