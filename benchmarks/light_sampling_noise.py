@@ -8,8 +8,9 @@
 The demo's snake scene (Cycles on the CPU, SVM nodes or OSL) is rendered once converged (*Every Light*,
 ``--reference-samples``), then with *Every Light* at ``--samples`` and with *One Light* at the
 sample count that takes the same time (measured: its time per sample scaled to *Every Light*'s
-time). Prints each render's time and its RMSE against the converged render over the image, and
-the ratio (target ≤ 1: no more noise at equal time).
+time). Times are CPU seconds of the render threads, which other jobs on a shared machine disturb
+far less than the wall clock. Prints each render's time and its RMSE against the converged render
+over the image, and the ratio (target ≤ 1: no more noise at equal time).
 """
 from __future__ import annotations
 
@@ -31,9 +32,9 @@ def _render(bpy, scene, samples: int) -> tuple[np.ndarray, float]:
     scene.cycles.samples = samples
     path = os.path.join(tempfile.mkdtemp(prefix="chebdiff-noise-"), "frame.exr")
     scene.render.filepath = path
-    start = time.perf_counter()
+    start = time.process_time()
     bpy.ops.render.render(write_still=True, scene=scene.name)
-    elapsed = time.perf_counter() - start
+    elapsed = time.process_time() - start
     image = bpy.data.images.load(path)
     pixels = np.array(image.pixels[:], dtype=np.float64).reshape(image.size[1], image.size[0], 4)[..., :3]
     bpy.data.images.remove(image)
@@ -83,8 +84,8 @@ def main(argv=None) -> int:
     def rmse(image):
         return float(np.sqrt(np.mean((image - reference) ** 2)))
 
-    print(f"light_sampling_noise: view={args.view} path={args.path} every-light {args.samples} spp {every_s:.2f} s "
-          f"rmse={rmse(every):.5f}; one-light {samples_one} spp {one_s:.2f} s rmse={rmse(one):.5f}; "
+    print(f"light_sampling_noise: view={args.view} path={args.path} every-light {args.samples} spp {every_s:.2f} s CPU "
+          f"rmse={rmse(every):.5f}; one-light {samples_one} spp {one_s:.2f} s CPU rmse={rmse(one):.5f}; "
           f"noise ratio one/every at equal time={rmse(one) / rmse(every):.3f} "
           f"({args.width}x{args.height}, reference {args.reference_samples} spp, Blender {bpy.app.version_string})",
           flush=True)

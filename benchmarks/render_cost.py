@@ -14,9 +14,12 @@ light alone, the demo's eight, or the eight and copies of its glints around the 
 warm-up render per configuration (scene sync, kernels, OSL compilation) the best of
 ``--repeats`` is kept. One line per case:
 
-    render_cost: view=<demo|close-up> lights=<N> path=<svm|svm-one|osl|osl-one> ratio=<skin/base> ...
+    render_cost: view=<demo|close-up> lights=<N> path=<svm|svm-one|osl|osl-one> ratio=<skin/base>
+        cpu_ratio=<skin/base in CPU time> ...
 
-for the demo's camera and for a close-up where the body fills most of the frame.
+for the demo's camera and for a close-up where the body fills most of the frame. ``ratio`` is of
+wall-clock time; ``cpu_ratio`` of the CPU time of the render threads, which other jobs on a shared
+machine disturb far less.
 """
 from __future__ import annotations
 
@@ -52,15 +55,20 @@ def open_demo(blend: str, frame: int, width: int, height: int):
     return bpy, make_demo_blend, pkg, scene
 
 
-def _render(bpy, scene, repeats: int) -> float:
+def timed_render(bpy, scene) -> tuple[float, float]:
+    """(wall-clock s, CPU s of every thread of this process) of one render: on a machine shared with
+    other jobs the CPU time still measures the render's own work."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    bpy.ops.render.render(write_still=False, scene=scene.name)
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def _render(bpy, scene, repeats: int) -> tuple[float, float]:
+    """The best (wall, CPU) seconds of ``repeats`` renders after a warm-up."""
     scene.render.filepath = os.path.join(tempfile.gettempdir(), "chebdiff_bench.png")
     bpy.ops.render.render(write_still=False, scene=scene.name)  # warm-up
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        bpy.ops.render.render(write_still=False, scene=scene.name)
-        best = min(best, time.perf_counter() - start)
-    return best
+    times = [timed_render(bpy, scene) for _ in range(repeats)]
+    return min(t[0] for t in times), min(t[1] for t in times)
 
 
 def _set_output(material, owned: dict, base_only: bool) -> None:
@@ -128,13 +136,15 @@ def main(argv=None) -> int:
                 skin.chebdiff.light_sampling = "ONE" if path.endswith("-one") else "ALL"
                 sync_scene(scene)
                 _set_output(skin, owned, base_only=True)
-                base = _render(bpy, scene, args.repeats)
+                base, base_cpu = _render(bpy, scene, args.repeats)
                 _set_output(skin, owned, base_only=False)
-                full = _render(bpy, scene, args.repeats)
+                full, full_cpu = _render(bpy, scene, args.repeats)
                 results["cases"].append({"view": view, "lights": used, "path": path, "base_s": base,
-                                         "skin_s": full, "ratio": full / base})
+                                         "skin_s": full, "ratio": full / base, "base_cpu_s": base_cpu,
+                                         "skin_cpu_s": full_cpu, "cpu_ratio": full_cpu / base_cpu})
                 print(f"render_cost: view={view} lights={used} path={path} ratio={full / base:.2f} "
-                      f"(Principled only {base:.2f} s, Diffraction Skin {full:.2f} s; L = {skin.chebdiff.L}, "
+                      f"cpu_ratio={full_cpu / base_cpu:.2f} (Principled only {base:.2f} s, {base_cpu:.2f} s CPU; "
+                      f"Diffraction Skin {full:.2f} s, {full_cpu:.2f} s CPU; L = {skin.chebdiff.L}, "
                       f"{args.width}x{args.height}, {args.samples} samples, Blender {bpy.app.version_string})",
                       flush=True)
     if args.json:

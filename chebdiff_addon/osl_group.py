@@ -16,6 +16,9 @@ result.
   rays, the BRDF draw's hit) → the tables and the density texel → ``chebdiff_series`` →
   ``chebdiff_term``, whose XYZ the next draw's term continues; the last one's RGB is the term.
 - The world: per draw its radiance (:class:`.world_light.Radiance`) → ``chebdiff_world``, chained likewise.
+- *One Light*: ``chebdiff_light_estimate`` per light (the sum of the estimates), then a chain of
+  ``chebdiff_light_choice`` that reads only the chosen light's term; the world's draws are tested
+  against each light by ``chebdiff_light_hit`` instead of through the light scripts.
 
 Every term comes out in the working space's gamut, × Strength × Mask. The scripts' bytecode
 is stored in their nodes and their sources in internal texts (the shared ``chebdiff.h``
