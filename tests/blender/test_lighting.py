@@ -282,7 +282,7 @@ def test_one_light_runs_one_light_per_sample_with_osl(empty_scene, bpy_module, t
         add_light(bpy, kind, location, rotation, **settings)
     scene.cycles.samples = 4
     material.chebdiff.light_sampling = "ONE"
-    pkg.chebdiff_addon.material_sync.sync_scene(scene)
+    pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     tree = diffraction_tree(material)
     choices = [n for n in tree.nodes if n.label.endswith(" Choice")]
     assert len(choices) == 4
@@ -396,7 +396,7 @@ def test_one_light_with_lights_of_visible_size_and_the_world(osl, empty_scene, b
     renders = {}
     for mode in ("ALL", "ONE"):
         material.chebdiff.light_sampling = mode
-        pkg.chebdiff_addon.material.refresh(material, scene)
+        pkg.chebdiff_addon.shading.skin_material.refresh(material, scene)
         assert any(n.name == "BRDF Draw 0" for n in diffraction_tree(material).nodes)
         renders[mode] = render_pixels(bpy, tmp_path / f"{mode}.exr")
     _, _, _, hit = geometry(12)
