@@ -338,6 +338,7 @@ def test_no_fireflies_under_a_white_world(engine, empty_scene, bpy_module, tmp_p
     scene = bpy.context.scene
     if engine == "eevee":
         scene.render.engine = eevee_engine(bpy)
+        scene.eevee.use_shadows = False  # no light casts one; on llvmpipe its shadow maps cost ≈ 1.5 s a sample
     scene.world.node_tree.nodes["Background"].inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
     pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     weights = rec709_luminance()

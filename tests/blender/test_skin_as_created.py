@@ -119,9 +119,11 @@ def test_a_new_skin_reflects_the_specular_once(light, path, empty_scene, bpy_mod
     base = material.node_tree.nodes["chebdiff Base"]
     assert base.inputs["Specular IOR Level"].default_value == 0.0
     assert tuple(base.inputs["Base Color"].default_value)[:3] == pytest.approx((0.008,) * 3)
+    scene = bpy.context.scene
     if light == "area":
         add_light(bpy, "AREA", (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), energy=4000.0, size=40.0)
-    scene = bpy.context.scene
+    else:
+        scene.eevee.use_shadows = False  # no light casts one; on llvmpipe its shadow maps cost ≈ 1.5 s a sample
     scene.cycles.samples = 64 if light == "area" else 1024
     pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     skin = render_pixels(bpy, tmp_path / "skin.exr")
