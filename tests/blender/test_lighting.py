@@ -141,12 +141,17 @@ def irradiance_of(obj, points) -> np.ndarray:
         cos_l = np.clip(-(to_light / np.sqrt(d2)[:, None]) @ emit, 0.0, None)
         return scale * cos_l / (math.pi * d2)
     irradiance = scale / (4.0 * math.pi * d2)
-    if light.type == "SPOT":
-        z = (-to_light / np.sqrt(d2)[:, None]) @ (-m[:3, 2] / np.linalg.norm(m[:3, 2]))
-        cos_half = math.cos(light.spot_size / 2)
-        ramp = np.clip((z - cos_half) / ((1 - cos_half) * light.spot_blend), 0.0, 1.0)
-        irradiance = irradiance * ramp * ramp * (3 - 2 * ramp)
-    return irradiance
+    return irradiance * spot_cone(obj, points) if light.type == "SPOT" else irradiance
+
+
+def spot_cone(obj, points) -> np.ndarray:
+    """A spot light's cone factor at the points: 1 inside, the smoothstep across its blend, 0 outside."""
+    m = np.array(obj.matrix_world)
+    to_light = m[:3, 3] - points
+    z = (-to_light / np.linalg.norm(to_light, axis=-1, keepdims=True)) @ (-m[:3, 2] / np.linalg.norm(m[:3, 2]))
+    cos_half = math.cos(obj.data.spot_size / 2)
+    ramp = np.clip((z - cos_half) / ((1 - cos_half) * obj.data.spot_blend), 0.0, 1.0)
+    return ramp * ramp * (3 - 2 * ramp)
 
 
 def direction_to(obj, points) -> np.ndarray:
@@ -163,6 +168,8 @@ POINT_LIKE = {
                                                           "spot_size": math.radians(40.0), "spot_blend": 0.6}),
     "sun": ("SUN", (0.0, 0.0, 2.0), (0.0, math.radians(30.0), 0.3), {"energy": 1.5, "angle": 0.0}),
     "area": ("AREA", (0.4, 0.3, 1.9), (0.3, 0.2, 0.1), {"energy": 40.0, "size": 0.002}),
+    # Low and turned 80° from facing the plane: the plane sees it nearly edge-on (cos θl ≤ 0.17 under it).
+    "area-edge-on": ("AREA", (0.0, 0.0, 0.6), (math.radians(80.0), 0.0, 0.0), {"energy": 400.0, "size": 0.002}),
 }
 
 
@@ -170,7 +177,8 @@ POINT_LIKE = {
 @pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
 @pytest.mark.parametrize("case", sorted(POINT_LIKE))
 def test_point_like_lights_match_the_specification(case, osl, empty_scene, bpy_module, tables, tmp_path):
-    """Each light type at its centre: cone, units, colour, exposure and specular factor, pixel for pixel."""
+    """Each light type at its centre: cone, units, colour, exposure and specular factor, pixel for pixel
+    (the spot's image holds pixels inside, across and outside its cone; an area light seen nearly edge-on)."""
     bpy = bpy_module
     material, _ = scene_without_sun(bpy, empty_scene, tables, osl=osl, size=32)
     kind, location, rotation, settings = POINT_LIKE[case]
@@ -179,6 +187,9 @@ def test_point_like_lights_match_the_specification(case, osl, empty_scene, bpy_m
     silence_base(material)
     pixels = render_pixels(bpy, tmp_path / f"{case}.exr")
     points, frame, view, hit = geometry(32)
+    if kind == "SPOT":
+        cone = spot_cone(light, points)[hit.ravel()]
+        assert min((cone == 1.0).sum(), ((cone > 0.0) & (cone < 1.0)).sum(), (cone == 0.0).sum()) >= 5, cone
     xyz = tables.evaluate(np.einsum("kij,kj->ki", frame, direction_to(light, points)), view, L_USED, 0.04)
     expected = to_pixels([((xyz * irradiance_of(light, points)[:, None]).reshape(hit.shape + (3,)),
                            (1.0, 0.6, 0.3))], hit)
