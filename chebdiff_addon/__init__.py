@@ -8,10 +8,10 @@ from __future__ import annotations
 from . import handlers
 from .bake import bake_worker, batch, scene_analysis
 from .shading import viewport
-from .ui import operators, panels, properties
+from .ui import bake_operators, operators, panels, properties
 
 #: Registered in this order, unregistered in reverse.
-MODULES = (properties, operators, panels, batch, handlers, viewport)
+MODULES = (properties, operators, bake_operators, panels, batch, handlers, viewport)
 
 
 def register():

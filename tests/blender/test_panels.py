@@ -197,7 +197,7 @@ def test_a_mesh_without_uvs_has_a_lasting_note(empty_scene, bpy_module):
 def test_tooltips_are_one_clean_line_and_every_group_socket_has_one(empty_scene, bpy_module):
     bpy = bpy_module
     ext = empty_scene
-    for cls in ext.chebdiff_addon.ui.operators.CLASSES:
+    for cls in ext.chebdiff_addon.ui.operators.CLASSES + ext.chebdiff_addon.ui.bake_operators.CLASSES:
         group, name = cls.bl_idname.split(".")
         description = getattr(getattr(bpy.ops, group), name).get_rna_type().description
         assert description and "\n" not in description and "  " not in description, cls.bl_idname
