@@ -94,7 +94,7 @@ FRAGMENT_MAIN = """
 void main()
 {
   vec3 T, B, N;
-  /* B = N × T whatever the bitangent sign, as material.py's light frame does. */
+  /* B = N × T whatever the bitangent sign, as the node group's light frame does (diffraction_group.py). */
   chebdiff_frame(chebdiff_N, vec4(chebdiff_T.xyz, 1.0), chebdiff_angle, T, B, N);
   vec3 to_view = chebdiff_view.w > 0.5 ? chebdiff_view.xyz - chebdiff_P : chebdiff_view.xyz;
   vec3 wv = chebdiff_local(chebdiff_safe_normalize(to_view), T, B, N);

@@ -140,7 +140,7 @@ def test_pure_helpers(extension):
     m = np.eye(4)
     wv = sa.view_directions(np.random.default_rng(0).normal(size=(5, 3)), m, ortho=True)
     np.testing.assert_allclose(wv, np.tile([0, 0, 1.0], (5, 1)))
-    # the frame convention of material.py: B = N × T, rotation by +a
+    # the frame convention of the node group (diffraction_group.py): B = N × T, rotation by +a
     T, B, N = sa.local_frames([[0, 0, 1.0]], [[1.0, 0, 0, -1.0]], math.radians(90))
     np.testing.assert_allclose(T[0], [0, 1, 0], atol=1e-12)
     np.testing.assert_allclose(B[0], [-1, 0, 0], atol=1e-12)
