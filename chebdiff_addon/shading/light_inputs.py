@@ -4,7 +4,7 @@ The node path's light groups (:mod:`.light_groups`) declare their sockets from :
 its order, between the shading point's frame and the draw's inputs; the OSL light script
 (``shaders/osl/chebdiff_light.osl``) has a parameter for every row, named without the spaces
 (:func:`osl_name`), of the socket's type; :mod:`.light_data` drives the light properties the table
-names. ``tests/test_shader_constants.py`` (the script's source) and ``tests/blender/test_node_group.py``
+names. ``tests/test_shader_constants.py`` (the script's source) and ``tests/blender/test_light_inputs.py``
 (the built groups and the compiled script) fail when either differs from it.
 
 Plain literals and no imports, so the tests read it without Blender.
