@@ -309,12 +309,4 @@ class CHEBDIFF_PT_sidebar_advanced(bpy.types.Panel):
 
 CLASSES = (CHEBDIFF_PT_material, CHEBDIFF_PT_material_advanced, CHEBDIFF_PT_sidebar, CHEBDIFF_PT_sidebar_advanced)
 
-
-def register():
-    for cls in CLASSES:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(CLASSES):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

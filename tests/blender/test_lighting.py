@@ -173,6 +173,14 @@ POINT_LIKE = {
 }
 
 
+def add_point_like_lights(bpy) -> None:
+    """The point, spot, sun and area light of :data:`POINT_LIKE`, with one rebuild of the materials' lights."""
+    for case in ("point", "spot", "sun", "area"):
+        kind, location, rotation, settings = POINT_LIKE[case]
+        add_light(bpy, kind, location, rotation, update=False, **settings)
+    bpy.context.view_layer.update()
+
+
 @pytest.mark.every_version
 @pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
 @pytest.mark.parametrize("case", sorted(POINT_LIKE))
@@ -209,9 +217,7 @@ def test_one_light_per_sample_converges_to_every_light(osl, empty_scene, bpy_mod
     material, _ = scene_without_sun(bpy, pkg, tables, osl=osl, size=16)
     silence_base(material)
     scene = bpy.context.scene
-    for case in ("point", "spot", "sun", "area"):
-        kind, location, rotation, settings = POINT_LIKE[case]
-        add_light(bpy, kind, location, rotation, **settings)
+    add_point_like_lights(bpy)
     pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     every = render_pixels(bpy, tmp_path / "every.exr")
     material.chebdiff.light_sampling = "ONE"
@@ -288,9 +294,7 @@ def test_one_light_runs_one_light_per_sample_with_osl(empty_scene, bpy_module, t
     material, _ = scene_without_sun(bpy, pkg, tables, osl=True, size=8)
     silence_base(material)
     scene = bpy.context.scene
-    for case in ("point", "spot", "sun", "area"):
-        kind, location, rotation, settings = POINT_LIKE[case]
-        add_light(bpy, kind, location, rotation, **settings)
+    add_point_like_lights(bpy)
     scene.cycles.samples = 4
     material.chebdiff.light_sampling = "ONE"
     pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
