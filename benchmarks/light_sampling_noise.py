@@ -2,15 +2,15 @@
 """Noise at equal render time: Light Sampling *Every Light* against *One Light* on the demo.
 
     .venv/bin/python benchmarks/light_sampling_noise.py [--blend demo.blend] [--samples 16]
-        [--reference-samples 512] [--width 160 --height 120] [--frame 16] [--view demo|close-up]
+        [--reference-samples 512] [--repeats 3] [--width 160 --height 120] [--frame 16] [--view demo|close-up]
         [--path svm|osl]
 
 The demo's snake scene (Cycles on the CPU, SVM nodes or OSL) is rendered once converged (*Every Light*,
-``--reference-samples``), then with *Every Light* at ``--samples`` and with *One Light* at the
-sample count that takes the same time (measured: its time per sample scaled to *Every Light*'s
-time). Times are CPU seconds of the render threads, which other jobs on a shared machine disturb
-far less than the wall clock. Prints each render's time and its RMSE against the converged render
-over the image, and the ratio (target ≤ 1: no more noise at equal time).
+``--reference-samples``), then ``--repeats`` times (one seed each) at ``--samples`` with *Every Light*
+and with *One Light*. Times are CPU seconds of the render threads (the best of the repeats), which
+other jobs on a shared machine disturb far less than the wall clock; the RMSE against the converged
+render over the image is the root of the repeats' mean squared error. RMSE falls as 1/√time, so the
+ratio at equal time is (RMSE·√time of One Light) / (the same of Every Light) (target ≤ 1).
 """
 from __future__ import annotations
 
@@ -47,6 +47,7 @@ def main(argv=None) -> int:
     parser.add_argument("--blend", default=str(ROOT / "demo.blend"))
     parser.add_argument("--samples", type=int, default=16)
     parser.add_argument("--reference-samples", type=int, default=512)
+    parser.add_argument("--repeats", type=int, default=3, help="renders per setting, one seed each")
     parser.add_argument("--width", type=int, default=160)
     parser.add_argument("--height", type=int, default=120)
     parser.add_argument("--frame", type=int, default=16)
@@ -75,18 +76,23 @@ def main(argv=None) -> int:
     setting("ALL")
     _render(bpy, scene, 1)  # warm-up: scene sync and kernels
     reference, _ = _render(bpy, scene, args.reference_samples)
-    every, every_s = _render(bpy, scene, args.samples)
-    setting("ONE")
-    _render(bpy, scene, 1)
-    _, probe_s = _render(bpy, scene, args.samples)
-    samples_one = max(1, round(args.samples * every_s / probe_s))
-    one, one_s = _render(bpy, scene, samples_one)
-    def rmse(image):
-        return float(np.sqrt(np.mean((image - reference) ** 2)))
-
-    print(f"light_sampling_noise: view={args.view} path={args.path} every-light {args.samples} spp {every_s:.2f} s CPU "
-          f"rmse={rmse(every):.5f}; one-light {samples_one} spp {one_s:.2f} s CPU rmse={rmse(one):.5f}; "
-          f"noise ratio one/every at equal time={rmse(one) / rmse(every):.3f} "
+    measured = {}
+    for mode in ("ALL", "SAMPLED"):
+        setting(mode)
+        _render(bpy, scene, 1)
+        errors, times = [], []
+        for seed in range(1, args.repeats + 1):
+            scene.cycles.seed = seed
+            image, seconds = _render(bpy, scene, args.samples)
+            errors.append(float(np.mean((image - reference) ** 2)))
+            times.append(seconds)
+        measured[mode] = (float(np.sqrt(np.mean(errors))), min(times))
+    (every_rmse, every_s), (one_rmse, one_s) = measured["ALL"], measured["SAMPLED"]
+    # RMSE falls as 1/√time, so rmse·√time compares the two at equal time.
+    ratio = one_rmse * np.sqrt(one_s) / (every_rmse * np.sqrt(every_s))
+    print(f"light_sampling_noise: view={args.view} path={args.path} every-light {every_s:.2f} s CPU "
+          f"rmse={every_rmse:.5f}; one-light {one_s:.2f} s CPU rmse={one_rmse:.5f} ({args.samples} spp each, "
+          f"{args.repeats} seeds); noise ratio one/every at equal time={ratio:.3f} "
           f"({args.width}x{args.height}, reference {args.reference_samples} spp, Blender {bpy.app.version_string})",
           flush=True)
     return 0

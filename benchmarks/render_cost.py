@@ -2,19 +2,19 @@
 """Render cost of Diffraction Skin: Cycles CPU time with the skin vs the Principled base alone.
 
     .venv/bin/python benchmarks/render_cost.py [--blend demo.blend] [--samples 16] [--repeats 2]
-        [--width 320 --height 240] [--frame 16] [--lights 1,8,32] [--paths svm,svm-one,osl,osl-one]
+        [--width 320 --height 240] [--frame 16] [--lights 1,8,32] [--paths svm,svm-sampled,osl,osl-sampled]
         [--json out.json]
 
 The demo's snake scene (eight lights of every kind, the HDRI-like world) is rendered for each
-Cycles shading path — SVM nodes and OSL, each with every light at every sample and with *One
-Light* per sample (``-one``) — once with the full skin (Principled base + the diffraction group) and once with the
+Cycles shading path — SVM nodes and OSL, each with every light at every sample and with *Sampled*
+light sampling (``-sampled``) — once with the full skin (Principled base + the diffraction group) and once with the
 material output relinked to the Principled base alone (same scene, lights, samples and shading
 path; shadows wherever the path casts them). ``--lights`` sets the scene's light count: the key
 light alone, the demo's eight, or the eight and copies of its glints around the snake. After one
 warm-up render per configuration (scene sync, kernels, OSL compilation) the best of
 ``--repeats`` is kept. One line per case:
 
-    render_cost: view=<demo|close-up> lights=<N> path=<svm|svm-one|osl|osl-one> ratio=<skin/base>
+    render_cost: view=<demo|close-up> lights=<N> path=<svm|svm-sampled|osl|osl-sampled> ratio=<skin/base>
         cpu_ratio=<skin/base in CPU time> ...
 
 for the demo's camera and for a close-up where the body fills most of the frame. ``ratio`` is of
@@ -109,8 +109,8 @@ def main(argv=None) -> int:
     parser.add_argument("--height", type=int, default=240)
     parser.add_argument("--frame", type=int, default=16)
     parser.add_argument("--lights", default="8", help="comma-separated light counts (1, 8, or more)")
-    parser.add_argument("--paths", default="svm,svm-one,osl,osl-one",
-                        help="comma-separated: svm, svm-one, osl, osl-one")
+    parser.add_argument("--paths", default="svm,svm-sampled,osl,osl-sampled",
+                        help="comma-separated: svm, svm-sampled, osl, osl-sampled")
     parser.add_argument("--views", default="demo,close-up")
     parser.add_argument("--json", default="")
     args = parser.parse_args(argv)
@@ -133,7 +133,7 @@ def main(argv=None) -> int:
             used = set_light_count(bpy, scene, count)
             for path in args.paths.split(","):
                 scene.cycles.shading_system = path.startswith("osl")
-                skin.chebdiff.light_sampling = "ONE" if path.endswith("-one") else "ALL"
+                skin.chebdiff.light_sampling = "SAMPLED" if path.endswith("-sampled") else "ALL"
                 sync_scene(scene)
                 _set_output(skin, owned, base_only=True)
                 base, base_cpu = _render(bpy, scene, args.repeats)

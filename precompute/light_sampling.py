@@ -231,6 +231,51 @@ def light_mis(tables: Tables, sampling, points: np.ndarray, frame: np.ndarray, v
     return total + (light.radiance * weight_b)[..., None] * tables.evaluate(brdf_local, view_local, L, f0)
 
 
+#: A light whose choice estimate is above this share of all the lights' is evaluated at every render
+#: sample (:func:`light_choice`): at most 1/ALWAYS_SHARE of them.
+ALWAYS_SHARE = 0.25
+#: The share of the others' choice spread evenly over them, so that a light its estimate underrates
+#: still comes up at least this often (÷ their count).
+EVEN_CHOICE_SHARE = 0.25
+
+
+def falloff(light_type: str) -> float:
+    """F in a light's irradiance facing it at distance d, power / (F d²), cones ignored: 4π for a point
+    or spot light (intensity P/(4π)), π for an area light (radiance P/(πA) seen face on), 0 for a sun,
+    whose power is its irradiance at every distance."""
+    return {"SUN": 0.0, "AREA": math.pi}.get(light_type, 4.0 * math.pi)
+
+
+def choice_estimate(power, light_type: str, distance2, luminance, density) -> np.ndarray:
+    """What the light choice weights a light by: its irradiance facing it (:func:`falloff`; ``distance2``
+    in m², ignored for a sun) × its colour's luminance × the BRDF strategy's density toward its
+    centre (:func:`brdf_density`), which stands for the lobe's share of it: a narrow lobe takes its
+    light from the few lights it faces."""
+    spread = falloff(light_type)
+    irradiance = np.maximum(power, 0.0) / (spread * np.maximum(distance2, 1e-12)) if spread else np.maximum(power, 0.0)
+    return irradiance * np.maximum(luminance, 0.0) * density
+
+
+def light_choice(estimates: np.ndarray, always_share: float = ALWAYS_SHARE,
+                 even_share: float = EVEN_CHOICE_SHARE) -> tuple[np.ndarray, np.ndarray]:
+    """Which lights a render sample evaluates, from their :func:`choice_estimate` (..., n).
+
+    Returns (always (..., n): the lights whose estimate is above ``always_share`` of the sum, evaluated
+    at every sample with weight 1; probability (..., n): for each other light, the pool, the
+    probability that it is the one more evaluated, (1 − s)·E_k/ΣE_pool + s/m (s = ``even_share``, m
+    the pool's size; 1/m where the pool's estimates are all 0), weighted 1/probability; 0 for the
+    former). The sum Σ_always c_k + c_j/p_j over a light j drawn from the pool is unbiased.
+    """
+    e = np.maximum(np.asarray(estimates, dtype=np.float64), 0.0)
+    always = e > always_share * e.sum(axis=-1, keepdims=True)
+    pooled = ~always
+    pool_total = np.where(pooled, e, 0.0).sum(axis=-1, keepdims=True)
+    count = np.maximum(pooled.sum(axis=-1, keepdims=True), 1)
+    probability = np.where(pool_total > 0, (1.0 - even_share) * e / np.maximum(pool_total, 1e-300)
+                           + even_share / count, 1.0 / count)
+    return always, np.where(pooled, probability, 0.0)
+
+
 def world_xyz(tables: Tables, view_local: np.ndarray, brdf: tuple, radiance, L: int | None = None,
               f0: float = 0.04) -> np.ndarray:
     """One BRDF-drawn sample of the world's reflected XYZ: L_world(ωi) · (f cos θi) / p(ωi).

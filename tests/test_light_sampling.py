@@ -176,3 +176,41 @@ def test_spot_mask_is_cycles_smoothstep():
     z = cos_half + 0.5 * (1 - cos_half) * blend  # half way through the blend
     d = np.array([[math.sqrt(1 - z * z), 0.0, -z]])
     assert ls.spot_mask(d, size, blend)[0] == pytest.approx(0.5)
+
+
+def test_light_choice_is_unbiased_and_bounded():
+    """The lights a sample evaluates: the bright ones always (at most 1/ALWAYS_SHARE of them), one of
+    the rest drawn by its probability; the estimator Σ_always c + c_j/p_j averages to Σ c for any
+    contributions c, and the pool's probabilities are a distribution with the even share's floor."""
+    rng = np.random.default_rng(3)
+    estimates = rng.lognormal(0.0, 2.0, (2000, 7)) * (rng.random((2000, 7)) < 0.8)
+    estimates[:20] = 0.0  # no estimate at all: every light in the pool, evenly
+    always, probability = ls.light_choice(estimates)
+    pooled = ~always
+    assert always.sum(axis=-1).max() <= int(1 / ls.ALWAYS_SHARE)
+    assert always.any() and pooled.all(axis=-1)[:20].all()
+    with_pool = pooled.any(axis=-1)
+    assert np.allclose(probability.sum(axis=-1)[with_pool], 1.0)
+    floor = ls.EVEN_CHOICE_SHARE / pooled.sum(axis=-1, keepdims=True).clip(1)
+    assert (probability[pooled] >= np.broadcast_to(floor, pooled.shape)[pooled] - 1e-12).all()
+    assert np.allclose(probability[:20], 1.0 / 7.0)
+    # Contributions that follow the estimates only roughly: the expectation over the pool's draw is exact.
+    contributions = estimates * rng.uniform(0.2, 5.0, estimates.shape) + rng.uniform(0.0, 0.1, estimates.shape)
+    expected = contributions.sum(axis=-1)
+    draws = 4000
+    xi = rng.random((draws, 1, 1))
+    upper = np.cumsum(probability, axis=-1)
+    picked = (xi >= upper - probability) & (xi < upper) & pooled
+    sampled = (contributions * always).sum(axis=-1) + (picked * contributions / np.where(pooled, probability, 1.0)
+                                                       ).sum(axis=-1)
+    assert abs(sampled.mean() / expected.mean() - 1.0) < 0.01
+
+
+def test_choice_estimate_follows_each_light_type():
+    """A sun's power is its irradiance at any distance; a point light's is P/(4π d²), an area light's
+    P/(π d²); × the luminance and the BRDF's density, and never negative."""
+    d2, luminance, density = 4.0, 0.5, 0.3
+    assert ls.choice_estimate(2.0, "SUN", d2, luminance, density) == pytest.approx(2.0 * 0.5 * 0.3)
+    assert ls.choice_estimate(2.0, "POINT", d2, luminance, density) == pytest.approx(2.0 / (4 * np.pi * 4) * 0.15)
+    assert ls.choice_estimate(2.0, "AREA", d2, luminance, density) == pytest.approx(2.0 / (np.pi * 4) * 0.15)
+    assert ls.choice_estimate(-1.0, "SPOT", d2, luminance, density) == 0.0

@@ -38,6 +38,7 @@ import json
 
 import bpy
 
+from ...precompute import light_sampling
 from .. import contract
 from . import colour_space, light_data, light_groups, light_loop, nodes, osl_group, scales, table_lookup, world_light
 
@@ -66,7 +67,7 @@ XYZ_GROUP = "chebdiff XYZ to RGB"
 GAMUT_GROUP = "chebdiff Gamut"
 GAMUT_VERSION = 2
 #: The layout of a group's inside: a group built by another layout is rebuilt.
-FORMAT_VERSION = 6
+FORMAT_VERSION = 7
 #: Scale of the shading position fed to the white noise that jitters light samples.
 JITTER_SCALE = 1.0e4
 #: The largest luminance throughput (f cos θi / p) of one BRDF draw (:func:`capped_throughput`): an
@@ -353,45 +354,60 @@ def _world(term: _NodePathBuild, world: dict, to_rgb):
     return total
 
 
-def _irradiance_estimate(term: _NodePathBuild, obj, data: dict, luminance):
-    """A light's irradiance facing it at the shading point, its cone and shape ignored, × its colour's
-    luminance (``light_data.irradiance_at``, per point): what the light choice is weighted by."""
+def _choice_estimate(term: _NodePathBuild, obj, data: dict, luminance):
+    """What the light choice weights a light by (``precompute.light_sampling.choice_estimate``): its
+    irradiance facing it at the shading point × its colour's luminance × the BRDF strategy's density
+    toward its centre."""
     b = term.b
-    spread = light_data.falloff(obj.data.type)
+    spread = light_sampling.falloff(obj.data.type)
     estimate = data["power"]
     if spread:
         to_light = b.vmath("SUBTRACT", data["location"], term.position)
         d2 = b.math("MAXIMUM", b.vmath("DOT_PRODUCT", to_light, to_light), 1e-12)
         estimate = b.math("DIVIDE", estimate, b.math("MULTIPLY", d2, spread))
-    return b.math("MULTIPLY", b.math("MAXIMUM", estimate, 0.0),
+    direction = light_groups.centre_direction(b, obj.data.type, data, term.position)
+    lobe = term.density(b.local(direction, term.t, term.bt, term.n))
+    return b.math("MULTIPLY", b.math("MULTIPLY", b.math("MAXIMUM", estimate, 0.0), lobe),
                   b.math("MAXIMUM", b.vmath("DOT_PRODUCT", data["colour"], luminance), 0.0))
 
 
-def light_choice(term: _NodePathBuild, lights_data: list, luminance) -> list:
-    """One light per render sample: [(chosen, 1 / probability)] per light, ``chosen`` exactly 0 or 1.
+def _total(b: nodes.Builder, values: list):
+    total = values[0]
+    for value in values[1:]:
+        total = b.math("ADD", total, value)
+    return total
 
-    The probability is (1 − s)·E_k / ΣE + s / n (``light_data.EVEN_CHOICE_SHARE`` s; E the irradiance estimate,
-    all even where every E is 0); a white-noise ξ of the shading position picks the light whose
-    share of [0, 1) holds it. Weighting the chosen light's term by 1/probability keeps the sum
-    unbiased, and a Mix Shader whose factor is exactly 0 lets Cycles' SVM skip the others' nodes.
+
+def light_choice(term: _NodePathBuild, lights_data: list, luminance) -> list:
+    """The lights each render sample evaluates: [(chosen, weight)] per light, ``chosen`` exactly 0 or 1,
+    by ``precompute.light_sampling.light_choice`` of the estimates (:func:`_choice_estimate`).
+
+    The lights above ``ALWAYS_SHARE`` of the estimates' sum are chosen at every sample, weight 1;
+    of the others, the pool, a white-noise ξ of the shading position picks the light whose share of
+    [0, 1) holds it, weight 1/probability. A Mix Shader whose factor is exactly 0 lets Cycles' SVM
+    skip the nodes of the lights not chosen.
     """
     b, n = term.b, len(lights_data)
-    estimates = [_irradiance_estimate(term, obj, data, luminance) for obj, data in lights_data]
-    total = estimates[0]
-    for estimate in estimates[1:]:
-        total = b.math("ADD", total, estimate)
-    lit = b.math("GREATER_THAN", total, 0.0)
-    safe_total = b.math("MAXIMUM", total, 1e-30)
+    estimates = [_choice_estimate(term, obj, data, luminance) for obj, data in lights_data]
+    above = b.math("MULTIPLY", _total(b, estimates), light_sampling.ALWAYS_SHARE)
+    always = [b.math("GREATER_THAN", estimate, above) for estimate in estimates]
+    pooled = [b.math("SUBTRACT", 1.0, a) for a in always]
+    pool_total = _total(b, [b.math("MULTIPLY", e, k) for e, k in zip(estimates, pooled, strict=True)])
+    pool_count = b.math("MAXIMUM", _total(b, pooled), 1.0)
+    lit = b.math("GREATER_THAN", pool_total, 0.0)
+    safe_total = b.math("MAXIMUM", pool_total, 1e-30)
+    even = b.math("DIVIDE", light_sampling.EVEN_CHOICE_SHARE, pool_count)
     xi = b.separate(_jitter(b, term.position, CHOICE_SEED))[0]
-    choice, lower = [], None
+    choice, lower = [], 0.0
     for k, estimate in enumerate(estimates):
-        share = b.math("MULTIPLY", b.math("DIVIDE", estimate, safe_total), 1.0 - light_data.EVEN_CHOICE_SHARE)
-        probability = b.select(lit, b.math("ADD", share, light_data.EVEN_CHOICE_SHARE / n), 1.0 / n)
-        upper = b.math("ADD", lower, probability) if lower is not None else probability
-        below_upper = b.math("LESS_THAN", xi, upper) if k < n - 1 else 1.0
-        chosen = below_upper if lower is None else b.math("MULTIPLY", b.math("SUBTRACT", 1.0, b.math(
-            "LESS_THAN", xi, lower)), below_upper)
-        choice.append((chosen, b.math("DIVIDE", 1.0, probability)))
+        share = b.math("MULTIPLY", b.math("DIVIDE", estimate, safe_total), 1.0 - light_sampling.EVEN_CHOICE_SHARE)
+        probability = b.select(lit, b.math("ADD", share, even), b.math("DIVIDE", 1.0, pool_count))
+        upper = b.math("ADD", lower, b.math("MULTIPLY", probability, pooled[k]))
+        # ξ in [lower, upper), the light's share, empty outside the pool; the last one's runs to 1.
+        at_or_above = b.math("SUBTRACT", 1.0, b.math("LESS_THAN", xi, lower)) if k else 1.0
+        picked = b.math("MULTIPLY", at_or_above, b.math("LESS_THAN", xi, upper) if k < n - 1 else pooled[k])
+        chosen = b.math("MAXIMUM", always[k], picked)
+        choice.append((chosen, b.select(always[k], 1.0, b.math("DIVIDE", 1.0, probability))))
         lower = upper
     return choice
 
@@ -465,7 +481,7 @@ def _eevee_shader(term: _NodePathBuild, luminance, weight, world_mapped, shaped:
 
 
 def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_samples: int,
-          one_light: bool = False) -> None:
+          sampled_lights: bool = False) -> None:
     """(Re)build ``group``'s inside for ``tables`` and ``light_layouts``.
 
     ``tables``: {"meta": table_lookup.lookup_meta(record), "L", "images", "domain_image",
@@ -474,8 +490,8 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     ``path``: 'OSL' (:mod:`.osl_group`: script nodes, shadows traced) or 'NODES'; ``mode`` (the
     node path's): 'LINEAR' or 'MANUAL' (:mod:`.table_lookup`);
     ``soft_samples``: the light and BRDF draws per render sample for lights of visible size;
-    ``one_light``: one light per render sample (:func:`light_choice`; with OSL its scripts'
-    own choice, :func:`.osl_group.terms`).
+    ``sampled_lights``: the lights each render sample evaluates chosen per sample (:func:`light_choice`;
+    with OSL its scripts' own choice, :func:`.osl_group.terms`).
     Built for EEVEE where it has the light loop (:func:`.light_loop.wanted`), the group also has
     the ``EEVEE Shader`` output.
     """
@@ -491,13 +507,13 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
     pairs = pairs_needed(light_layouts, soft_samples, world is not None)
     eevee = None
     if tables["images"] and path == "OSL":
-        for mapped in osl_group.terms(b, gin, scale, tables, light_layouts, pairs, one_light):
+        for mapped in osl_group.terms(b, gin, scale, tables, light_layouts, pairs, sampled_lights):
             emissions.add_mapped(mapped)
     elif tables["images"]:
         to_rgb = xyz_group()
         term = _NodePathBuild(b, gin, scale, tables, mode, pairs, traces_shadows(path, mode))
         lights_data = [(obj, light_data.light_nodes(b, k, obj)) for k, (obj, _) in enumerate(light_layouts)]
-        choice = light_choice(term, lights_data, luminance) if one_light and len(lights_data) > 1 else None
+        choice = light_choice(term, lights_data, luminance) if sampled_lights and len(lights_data) > 1 else None
         shaped = []
         for k, ((obj, layout), (_, data)) in enumerate(zip(light_layouts, lights_data, strict=True)):
             light_xyz = _light(term, k, obj, layout, data)
@@ -514,11 +530,11 @@ def build(group, tables: dict, light_layouts: list, path: str, mode: str, soft_s
         group.links.new(eevee, gout.inputs[light_loop.OUTPUT])
     b.finish(gout)
     group[contract.GROUP_PROPERTY] = json.dumps(build_record(tables, light_layouts, path, mode, soft_samples,
-                                                             one_light))
+                                                             sampled_lights))
 
 
 def build_record(tables: dict, light_layouts: list, path: str, mode: str, soft_samples: int,
-                 one_light: bool = False) -> dict:
+                 sampled_lights: bool = False) -> dict:
     """What a group's inside depends on: a different record means a rebuild."""
     return {
         "images": [image.name for image in tables["images"]],
@@ -527,7 +543,7 @@ def build_record(tables: dict, light_layouts: list, path: str, mode: str, soft_s
         "world": world_light.source_signature(tables.get("world")),
         "meta": tables["meta"], "L": tables["L"], "path": path, "mode": mode, "soft_samples": soft_samples,
         "format": FORMAT_VERSION, "osl": osl_group.digest() if path == "OSL" else None,
-        "shadows": traces_shadows(path, mode), "one_light": bool(one_light),
+        "shadows": traces_shadows(path, mode), "sampled_lights": bool(sampled_lights),
         "light_loop": light_loop.wanted(mode),
         "space": colour_space.scene_working_space(),
         "lights": [light_data.signature(obj, layout) for obj, layout in light_layouts],

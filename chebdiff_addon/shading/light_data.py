@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from ...precompute import light_sampling
 from .. import contract
 from . import light_inputs, nodes
 
@@ -29,10 +30,6 @@ LIGHT_TYPES = ("POINT", "SUN", "SPOT", "AREA")
 #: A light whose angular radius seen from the object stays below this (radians) is
 #: evaluated as a point; larger ones are integrated over their shape.
 POINT_LIKE_RAD = 0.005
-#: With *One Light*, the share of the choice spread evenly over the lights; the rest follows each
-#: light's irradiance at the point (:func:`falloff`), so a dim light in the mirror direction still
-#: comes up at least this often (÷ the light count).
-EVEN_CHOICE_SHARE = 0.25
 
 
 def is_light(obj) -> bool:
@@ -73,16 +70,10 @@ def effective_power(obj) -> float:
     return float(light.energy) * 2.0**exposure * float(getattr(light, "specular_factor", 1.0))
 
 
-def falloff(light_type: str) -> float:
-    """F in a light's irradiance facing it at distance d, power / (F d²), cones ignored: 4π for a point
-    or spot light (intensity P/(4π)), π for an area light (radiance P/(πA) seen face on), 0 for a sun,
-    whose power is its irradiance at every distance. What ranks lights and weights *One Light*."""
-    return {"SUN": 0.0, "AREA": math.pi}.get(light_type, 4.0 * math.pi)
-
-
 def irradiance_at(obj, point) -> float:
-    """A light's irradiance (W/m²) facing it at ``point`` (:func:`falloff`): what ranks lights."""
-    power, spread = effective_power(obj), falloff(obj.data.type)
+    """A light's irradiance (W/m²) facing it at ``point`` (``precompute.light_sampling.falloff``): what
+    ranks lights."""
+    power, spread = effective_power(obj), light_sampling.falloff(obj.data.type)
     if not spread:
         return power
     d2 = max(float(np.sum((np.asarray(obj.matrix_world.translation) - np.asarray(point)) ** 2)), 1e-12)

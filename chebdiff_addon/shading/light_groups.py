@@ -87,6 +87,14 @@ def _axis(b, rotation, axis):
     return b.node("ShaderNodeVectorRotate", [(0, axis), ("Rotation", rotation)], rotation_type="EULER_XYZ").outputs[0]
 
 
+def centre_direction(b, light_type: str, data: dict, position):
+    """The world-space unit direction from ``position`` toward the light's centre (a sun: its axis),
+    from the light's driven data (:func:`.light_data.light_nodes`)."""
+    if light_type == "SUN":
+        return b.vmath("NORMALIZE", _axis(b, data["rotation"], (0.0, 0.0, 1.0)))
+    return b.vmath("NORMALIZE", b.vmath("SUBTRACT", data["location"], position))
+
+
 def _perpendiculars(b, d):
     """Two unit vectors p, q with (p, q, d) orthonormal."""
     helper = b.vselect(b.math("GREATER_THAN", b.math("ABSOLUTE", b.separate(d)[0]), 0.9), (0.0, 1.0, 0.0),

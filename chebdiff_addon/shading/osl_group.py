@@ -16,8 +16,10 @@ result.
   rays, the BRDF draw's hit) → the tables and the density texel → ``chebdiff_series`` →
   ``chebdiff_term``, whose XYZ the next draw's term continues; the last one's RGB is the term.
 - The world: per draw its radiance (:class:`.world_light.Radiance`) → ``chebdiff_world``, chained likewise.
-- *One Light*: ``chebdiff_light_estimate`` per light (the sum of the estimates), then a chain of
-  ``chebdiff_light_choice`` that reads only the chosen light's term; the world's draws are tested
+- *Light Sampling: Sampled*: per light ``chebdiff_light_estimate`` → the density texel toward it →
+  ``chebdiff_light_weight`` (the sum of the estimates), then ``chebdiff_light_pool`` per light
+  (the lights always evaluated, the others' sums) and a chain of ``chebdiff_light_choice`` that
+  reads only the evaluated lights' terms; the world's draws are tested
   against each light by ``chebdiff_light_hit`` instead of through the light scripts.
 
 Every term comes out in the working space's gamut, × Strength × Mask. The scripts' bytecode
@@ -34,12 +36,13 @@ from pathlib import Path
 
 import bpy
 
+from ...precompute import light_sampling
 from . import colour_space, light_data, light_groups, light_inputs, nodes, world_light
 
 SHADER_DIR = Path(__file__).resolve().parents[2] / "shaders" / "osl"
 HEADER = "chebdiff.h"
 #: Seeds of the random numbers: BRDF draw j hashes DRAW_SEED + DRAW_STRIDE·j (+ 0…4), light k's
-#: sample j hashes LIGHT_SEED + DRAW_STRIDE·k + j (+ 0.5), *One Light*'s choice CHOICE_SEED.
+#: sample j hashes LIGHT_SEED + DRAW_STRIDE·k + j (+ 0.5), *Sampled* light sampling's choice CHOICE_SEED.
 DRAW_SEED, LIGHT_SEED, DRAW_STRIDE, CHOICE_SEED = 100.0, 1000.0, 10.0, 300.0
 #: Tables one series script sums (more tables chain more of them).
 SERIES_TABLES = 8
@@ -136,7 +139,7 @@ class _Builder:
         self.colour = [(f"Row{k}", [float(x) for x in matrix[k]]) for k in range(3)] + [
             ("Luminance", [float(x) for x in colour_space.working_luminance()]), ("Strength", strength)]
 
-    def _texel(self, image, coordinate):
+    def texel(self, image, coordinate):
         return self.b.node("ShaderNodeTexImage", [(0, coordinate)], image=image, interpolation="Closest",
                            extension="EXTEND")
 
@@ -165,7 +168,7 @@ class _Builder:
                   ("Physical", int(meta["units"] == "physical")), ("Sum", self.series(light, coordinate)),
                   ("HemisphereShare", float(meta["hemisphere_share"])), ("GridExtent", float(meta["grid_extent"]))]
         if pdf_coordinate is not None:
-            inputs.append(("Pdf", self._texel(self.tables["sampling"]["pdf"], pdf_coordinate).outputs["Color"]))
+            inputs.append(("Pdf", self.texel(self.tables["sampling"]["pdf"], pdf_coordinate).outputs["Color"]))
         return script_node(self.b, "chebdiff_term", inputs + list(weighting) + self.colour, label)
 
     def draw(self, j: int):
@@ -173,10 +176,10 @@ class _Builder:
         b, meta, sampling = self.b, self.meta, self.tables["sampling"]
         seed = DRAW_SEED + DRAW_STRIDE * j
         row = script_node(b, "chebdiff_brdf_row", [("Seed", seed), ("RowSlots", int(meta["row_slots"]))])
-        row_texel = self._texel(sampling["rows"], row.outputs["Coordinate"]).outputs["Color"]
+        row_texel = self.texel(sampling["rows"], row.outputs["Coordinate"]).outputs["Color"]
         column = script_node(b, "chebdiff_brdf_column", [
             ("Seed", seed), ("RowTexel", row_texel), ("ColumnSlots", int(meta["column_slots"])), self.grid[0]])
-        columns = self._texel(sampling["columns"], column.outputs["Coordinate"])
+        columns = self.texel(sampling["columns"], column.outputs["Coordinate"])
         direction = script_node(b, "chebdiff_brdf_direction", [
             ("Seed", seed), ("RowTexel", row_texel), ("Columns", columns.outputs["Color"]),
             ("ColumnsAlpha", columns.outputs["Alpha"]), ("ColumnSlots", int(meta["column_slots"])),
@@ -197,7 +200,7 @@ def _light_inputs(obj, data: dict) -> list:
 def _light_term(s: _Builder, k: int, obj, layout: str, data: dict, draws: list, open_sky: list):
     """Light ``k``'s RGB term: its centre (layout POINT), or per BRDF draw its sample and the draw
     by multiple importance sampling. ``open_sky``: per draw, where the world is not hidden by a
-    light so far; None leaves the light's scripts out of it (*One Light*, :func:`_open_sky`)."""
+    light so far; None leaves the light's scripts out of it (*Sampled*, :func:`_open_sky`)."""
     b = s.b
     common = [*s.frame, ("View", s.view), *_light_inputs(obj, data), *s.grid]
     if layout == "POINT":
@@ -242,46 +245,60 @@ def _open_sky(b: nodes.Builder, shaped: list, draws: list) -> list:
     return open_sky
 
 
-def _one_light(b: nodes.Builder, s: _Builder, lights_data: list, rgb_of):
-    """*One Light*: the RGB of one light per render sample, weighted by 1/probability
-    (``chebdiff_light_choice``, the probabilities of :func:`.diffraction_group.light_choice`);
-    ``rgb_of(k)`` builds light k's term, which runs only when it is chosen."""
+def _sampled_lights(b: nodes.Builder, s: _Builder, lights_data: list, rgb_of):
+    """*Light Sampling: Sampled*: the RGB of the lights each render sample evaluates, with the
+    choice of :func:`.diffraction_group.light_choice`: ``chebdiff_light_estimate`` → the density
+    texel → ``chebdiff_light_weight`` (the sum of the estimates), ``chebdiff_light_pool`` (the
+    lights always evaluated, the others' sums), ``chebdiff_light_choice``. ``rgb_of(k)`` builds
+    light k's term, which runs only when it is evaluated."""
     luminance = [float(x) for x in colour_space.working_luminance()]
     estimates, total = [], None
     for k, obj, data in lights_data:
-        node = script_node(b, "chebdiff_light_estimate", [
-            ("Location", data["location"]), ("Power", data["power"]), ("Falloff", light_data.falloff(obj.data.type)),
-            ("Colour", data["colour"]), ("Luminance", luminance), ("TotalIn", total)], label=f"Light {k} Estimate")
+        estimate = script_node(b, "chebdiff_light_estimate", [
+            ("Location", data["location"]), ("Rotation", data["rotation"]), ("Power", data["power"]),
+            ("Falloff", light_sampling.falloff(obj.data.type)), ("Colour", data["colour"]), ("Luminance", luminance),
+            *s.frame, ("View", s.view), *s.grid], label=f"Light {k} Estimate")
+        pdf = s.texel(s.tables["sampling"]["pdf"], estimate.outputs["PdfCoordinate"]).outputs["Color"]
+        node = script_node(b, "chebdiff_light_weight", [
+            ("Irradiance", estimate.outputs["Irradiance"]), ("Inside", estimate.outputs["Inside"]), ("Pdf", pdf),
+            ("HemisphereShare", float(s.meta["hemisphere_share"])), ("TotalIn", total)], label=f"Light {k} Weight")
         estimates.append(node.outputs["Estimate"])
         total = node.outputs["Total"]
+    always, pool_total, pool_count = [], 0.0, 0.0
+    for (k, _, _), estimate in zip(lights_data, estimates, strict=True):
+        node = script_node(b, "chebdiff_light_pool", [
+            ("Estimate", estimate), ("Total", total), ("AlwaysShare", light_sampling.ALWAYS_SHARE),
+            ("PoolTotalIn", pool_total), ("PoolCountIn", pool_count)], label=f"Light {k} Pool")
+        always.append(node.outputs["Always"])
+        pool_total, pool_count = node.outputs["PoolTotal"], node.outputs["PoolCount"]
     lower = picked = None
     for index, (k, _, _) in enumerate(lights_data):
         node = script_node(b, "chebdiff_light_choice", [
-            ("Seed", CHOICE_SEED), ("Estimate", estimates[index]), ("Total", total), ("Count", len(lights_data)),
-            ("EvenShare", light_data.EVEN_CHOICE_SHARE), ("Lower", lower if lower is not None else 0.0),
-            ("Last", int(index == len(lights_data) - 1)), ("RGB", rgb_of(k)), ("Partial", picked)],
-            label=f"Light {k} Choice")
+            ("Seed", CHOICE_SEED), ("Estimate", estimates[index]), ("Always", always[index]),
+            ("PoolTotal", pool_total), ("PoolCount", pool_count), ("EvenShare", light_sampling.EVEN_CHOICE_SHARE),
+            ("Lower", lower if lower is not None else 0.0), ("Last", int(index == len(lights_data) - 1)),
+            ("RGB", rgb_of(k)), ("Partial", picked)], label=f"Light {k} Choice")
         lower, picked = node.outputs["Upper"], node.outputs["Sum"]
     return picked
 
 
 def terms(b: nodes.Builder, gin, scale, tables: dict, light_layouts: list, pairs: int,
-          one_light: bool = False) -> list:
+          sampled_lights: bool = False) -> list:
     """The RGB sockets of every light's term and the world's, each into the gamut × Strength × Mask.
 
     ``scale``: the shading point's scale (:func:`.scales.variation`: its orientation, strength and
     normal stand in for the group's); ``pairs``: the BRDF draws per render sample
-    (:func:`.diffraction_group.pairs_needed`); ``one_light``: one light per render sample
-    (:func:`_one_light`), whose term stands for all of them.
+    (:func:`.diffraction_group.pairs_needed`); ``sampled_lights``: the lights each render sample
+    evaluates chosen per sample (:func:`_sampled_lights`), whose term stands for all of them.
     """
     s = _Builder(b, gin, scale, tables)
     draws = [s.draw(j) for j in range(pairs)]
     lights_data = [(k, obj, light_data.light_nodes(b, k, obj)) for k, (obj, _) in enumerate(light_layouts)]
     layouts = [layout for _, layout in light_layouts]
-    if one_light and len(lights_data) > 1:
+    if sampled_lights and len(lights_data) > 1:
         shaped = [entry for entry, layout in zip(lights_data, layouts, strict=True) if layout == "SHAPE"]
         open_sky = _open_sky(b, shaped, draws) if tables.get("world") is not None else [1.0] * pairs
-        out = [_one_light(b, s, lights_data, lambda k: _light_term(s, k, lights_data[k][1], layouts[k],
+        out = [_sampled_lights(b, s, lights_data, lambda k: _light_term(s, k, lights_data[k][1], layouts[k],
                                                                     lights_data[k][2], draws, None))]
     else:
         open_sky = [1.0] * pairs

@@ -119,7 +119,7 @@ def desired_record(material, scene) -> tuple[dict, dict, list, str]:
     path, mode = render_path(scene)
     s = material.chebdiff
     record = diffraction_group.build_record(tables, layouts, path, mode, int(s.soft_samples),
-                                            s.light_sampling == 'ONE')
+                                            s.light_sampling == 'SAMPLED')
     return record, tables, layouts, problem
 
 
@@ -179,7 +179,7 @@ def refresh(material, scene=None, force: bool = False, capture_world: bool = Fal
         if group is None:
             group = bpy.data.node_groups.new(contract.DIFFRACTION_GROUP, "ShaderNodeTree")
         path, mode = record["path"], record["mode"]
-        diffraction_group.build(group, tables, layouts, path, mode, record["soft_samples"], record["one_light"])
+        diffraction_group.build(group, tables, layouts, path, mode, record["soft_samples"], record["sampled_lights"])
         _point_at(node, group)
         built = True
     _restore_input_values(node, typed)

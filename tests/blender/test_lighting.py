@@ -207,11 +207,11 @@ def test_point_like_lights_match_the_specification(case, osl, empty_scene, bpy_m
 
 
 @pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
-def test_one_light_per_sample_converges_to_every_light(osl, empty_scene, bpy_module, tables, tmp_path):
-    """Light Sampling "One Light": each render sample evaluates one of four point-like lights (nodes:
-    its term behind a Mix Shader whose factor is exactly 0 or 1; OSL: inside a choice script's branch)
-    weighted by 1/probability; over many samples the render converges to the "Every Light" render,
-    which is exact in one sample."""
+def test_sampled_lights_converge_to_every_light(osl, empty_scene, bpy_module, tables, tmp_path):
+    """Light Sampling "Sampled": each render sample evaluates some of four point-like lights (nodes:
+    their terms behind Mix Shaders whose factors are exactly 0 or 1; OSL: inside choice scripts'
+    branches), the one of the pool weighted by 1/probability; over many samples the render converges
+    to the "Every Light" render, which is exact in one sample."""
     bpy = bpy_module
     pkg = empty_scene
     material, _ = scene_without_sun(bpy, pkg, tables, osl=osl, size=16)
@@ -220,7 +220,7 @@ def test_one_light_per_sample_converges_to_every_light(osl, empty_scene, bpy_mod
     add_point_like_lights(bpy)
     pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     every = render_pixels(bpy, tmp_path / "every.exr")
-    material.chebdiff.light_sampling = "ONE"
+    material.chebdiff.light_sampling = "SAMPLED"
     pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     tree = diffraction_tree(material)
     if osl:
@@ -238,9 +238,9 @@ def test_one_light_per_sample_converges_to_every_light(osl, empty_scene, bpy_mod
     y_every, y_one = every[hit] @ weights, converged[hit] @ weights
     error = np.quantile(np.abs(y_one - y_every), 0.95) / np.quantile(y_every, 0.995)
     ratio = y_one.sum() / y_every.sum()
-    print(f"one light per sample ({'osl' if osl else 'nodes'}): p95 |ΔY| {error:.2%} of p99.5, total ratio "
+    print(f"sampled lights ({'osl' if osl else 'nodes'}): p95 |ΔY| {error:.2%} of p99.5, total ratio "
           f"{ratio:.4f}; one sample: total ratio {(one_sample[hit] @ weights).sum() / y_every.sum():.3f}")
-    assert not np.allclose(one_sample, every, rtol=1e-3, atol=1e-6)  # one sample sees one light
+    assert not np.allclose(one_sample, every, rtol=1e-3, atol=1e-6)  # one sample leaves lights out
     assert np.isfinite(converged).all() and abs(ratio - 1) <= 0.02 and error <= 0.03
 
 
@@ -285,10 +285,28 @@ def insert_probe(bpy, tree, socket, source: str, **values) -> None:
     tree.links.new(probe.outputs["Out"], socket)
 
 
-def test_one_light_runs_one_light_per_sample_with_osl(empty_scene, bpy_module, tables, tmp_path):
-    """With OSL and One Light, the scripts of exactly one light run per shading sample: a probe script
-    in each light's chain, before its choice script, leaves a message when OSL runs it, and the term's
-    colour is replaced by the number of messages found after the choice (4 if every chain ran)."""
+def chains_per_sample(ext, tables, lights, points, frame, view) -> np.ndarray:
+    """How many light chains *Sampled* runs per shading sample by ``precompute.light_sampling``: the
+    lights always evaluated, and one of the others if there are any."""
+    ls = ext.precompute.light_sampling
+    sampling = ext.precompute.importance.build(tables)
+    estimates = []
+    for obj in lights:
+        light = obj.data
+        power = light.energy * 2.0 ** getattr(light, "exposure", 0.0) * light.specular_factor
+        local = np.einsum("kij,kj->ki", frame, direction_to(obj, points))
+        d2 = ((np.array(obj.matrix_world)[:3, 3] - points) ** 2).sum(-1)
+        estimates.append(ls.choice_estimate(power, light.type, d2, np.asarray(light.color) @ rec709_luminance(),
+                                            ls.brdf_density(sampling, local, view)))
+    always, _ = ls.light_choice(np.stack(estimates, axis=-1))
+    return always.sum(axis=-1) + (~always).any(axis=-1)
+
+
+def test_sampled_lights_run_only_their_chains_with_osl(empty_scene, bpy_module, extension, tables, tmp_path):
+    """With OSL and *Sampled* light sampling, the scripts of the lights the specification evaluates
+    run per shading sample and no others: a probe script in each light's chain, before its choice
+    script, leaves a message when OSL runs it, and the term's colour is replaced by the number of
+    messages found after the choice (4 if every chain ran)."""
     bpy = bpy_module
     pkg = empty_scene
     material, _ = scene_without_sun(bpy, pkg, tables, osl=True, size=8)
@@ -296,7 +314,7 @@ def test_one_light_runs_one_light_per_sample_with_osl(empty_scene, bpy_module, t
     scene = bpy.context.scene
     add_point_like_lights(bpy)
     scene.cycles.samples = 4
-    material.chebdiff.light_sampling = "ONE"
+    material.chebdiff.light_sampling = "SAMPLED"
     pkg.chebdiff_addon.shading.material_sync.sync_scene(scene)
     tree = diffraction_tree(material)
     choices = [n for n in tree.nodes if n.label.endswith(" Choice")]
@@ -306,10 +324,15 @@ def test_one_light_runs_one_light_per_sample_with_osl(empty_scene, bpy_module, t
     emission = next(link.to_node for link in choices[-1].outputs["Sum"].links
                     if link.to_node.bl_idname == "ShaderNodeEmission")
     insert_probe(bpy, tree, emission.inputs["Color"], COUNT_PROBE, Lights=4)
-    _, _, _, hit = geometry(8)
-    runs = render_pixels(bpy, tmp_path / "runs.exr")[hit]
-    print(f"light chains run per shading sample, One Light with OSL: {np.unique(runs.round(4))}")
-    assert np.allclose(runs, 1.0)
+    points, frame, view, hit = geometry(8)
+    lights = sorted((o for o in scene.objects if o.type == "LIGHT"), key=lambda o: o.name)
+    expected = chains_per_sample(extension, tables, lights, points, frame, view).reshape(hit.shape)[hit]
+    runs = render_pixels(bpy, tmp_path / "runs.exr")[hit][:, 0]
+    print(f"light chains run per shading sample, Sampled with OSL: {np.unique(runs.round(4))}, mean "
+          f"{runs.mean():.2f}; by the specification at the pixel centres: mean {expected.mean():.2f}")
+    # A pixel's four samples may fall on both sides of a light's threshold: its mean lies between.
+    assert expected.mean() < 3.0 and abs(runs.mean() - expected.mean()) < 0.2
+    assert (np.abs(runs - expected) < 0.5).mean() >= 0.9
 
 
 def shaped_reference(tables, light, points, frame, view, n=96):
@@ -390,11 +413,11 @@ def test_lights_of_visible_size_converge_to_their_integral(case, osl, empty_scen
 
 
 @pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
-def test_one_light_with_lights_of_visible_size_and_the_world(osl, empty_scene, bpy_module, tables, tmp_path):
-    """One Light where the lights are integrated over their shape and the world is seen behind them
-    (a large area light in the mirror direction, as bright as the uniform world, and a sphere): after 1024
-    samples it agrees with Every Light, so the world stays hidden behind the lights not chosen
-    (seen through the area light, it would double the highlight)."""
+def test_sampled_lights_of_visible_size_and_the_world(osl, empty_scene, bpy_module, tables, tmp_path):
+    """Sampled light sampling where the lights are integrated over their shape and the world is seen
+    behind them (a large area light in the mirror direction, as bright as the uniform world, and a
+    sphere): after 1024 samples it agrees with Every Light, so the world stays hidden behind the
+    lights not evaluated (seen through the area light, it would double the highlight)."""
     bpy = bpy_module
     pkg = empty_scene
     material, _ = scene_without_sun(bpy, pkg, tables, osl=osl, size=12)
@@ -409,16 +432,16 @@ def test_one_light_with_lights_of_visible_size_and_the_world(osl, empty_scene, b
     silence_base(material)
     scene.cycles.samples = 1024
     renders = {}
-    for mode in ("ALL", "ONE"):
+    for mode in ("ALL", "SAMPLED"):
         material.chebdiff.light_sampling = mode
         pkg.chebdiff_addon.shading.skin_material.refresh(material, scene)
         assert any(n.name == "BRDF Draw 0" for n in diffraction_tree(material).nodes)
         renders[mode] = render_pixels(bpy, tmp_path / f"{mode}.exr")
     _, _, _, hit = geometry(12)
-    error, ratio = luminance_error(renders["ONE"], renders["ALL"], hit)
-    print(f"one light, shapes and world ({'osl' if osl else 'nodes'}): p95 |ΔY| {error:.2%} of p99.5, "
+    error, ratio = luminance_error(renders["SAMPLED"], renders["ALL"], hit)
+    print(f"sampled lights, shapes and world ({'osl' if osl else 'nodes'}): p95 |ΔY| {error:.2%} of p99.5, "
           f"total ratio {ratio:.4f}")
-    assert np.isfinite(renders["ONE"]).all() and abs(ratio - 1) <= 0.02 and error <= 0.03
+    assert np.isfinite(renders["SAMPLED"]).all() and abs(ratio - 1) <= 0.02 and error <= 0.03
 
 
 # --------------------------------------------------------------------------- the world
