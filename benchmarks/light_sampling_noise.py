@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Noise at equal render time: Light Sampling *Every Light* against *One Light* on the demo.
+"""Noise at equal render time: Light Sampling *Every Light* against *Sampled* on the demo.
 
     .venv/bin/python benchmarks/light_sampling_noise.py [--blend demo.blend] [--samples 16]
         [--reference-samples 512] [--repeats 3] [--width 160 --height 120] [--frame 16] [--view demo|close-up]
@@ -7,10 +7,10 @@
 
 The demo's snake scene (Cycles on the CPU, SVM nodes or OSL) is rendered once converged (*Every Light*,
 ``--reference-samples``), then ``--repeats`` times (one seed each) at ``--samples`` with *Every Light*
-and with *One Light*. Times are CPU seconds of the render threads (the best of the repeats), which
+and with *Sampled*. Times are CPU seconds of the render threads (the best of the repeats), which
 other jobs on a shared machine disturb far less than the wall clock; the RMSE against the converged
 render over the image is the root of the repeats' mean squared error. RMSE falls as 1/√time, so the
-ratio at equal time is (RMSE·√time of One Light) / (the same of Every Light) (target ≤ 1).
+ratio at equal time is (RMSE·√time of Sampled) / (the same of Every Light) (target ≤ 1).
 """
 from __future__ import annotations
 
@@ -87,12 +87,12 @@ def main(argv=None) -> int:
             errors.append(float(np.mean((image - reference) ** 2)))
             times.append(seconds)
         measured[mode] = (float(np.sqrt(np.mean(errors))), min(times))
-    (every_rmse, every_s), (one_rmse, one_s) = measured["ALL"], measured["SAMPLED"]
+    (every_rmse, every_s), (sampled_rmse, sampled_s) = measured["ALL"], measured["SAMPLED"]
     # RMSE falls as 1/√time, so rmse·√time compares the two at equal time.
-    ratio = one_rmse * np.sqrt(one_s) / (every_rmse * np.sqrt(every_s))
+    ratio = sampled_rmse * np.sqrt(sampled_s) / (every_rmse * np.sqrt(every_s))
     print(f"light_sampling_noise: view={args.view} path={args.path} every-light {every_s:.2f} s CPU "
-          f"rmse={every_rmse:.5f}; one-light {one_s:.2f} s CPU rmse={one_rmse:.5f} ({args.samples} spp each, "
-          f"{args.repeats} seeds); noise ratio one/every at equal time={ratio:.3f} "
+          f"rmse={every_rmse:.5f}; sampled {sampled_s:.2f} s CPU rmse={sampled_rmse:.5f} ({args.samples} spp each, "
+          f"{args.repeats} seeds); noise ratio sampled/every at equal time={ratio:.3f} "
           f"({args.width}x{args.height}, reference {args.reference_samples} spp, Blender {bpy.app.version_string})",
           flush=True)
     return 0

@@ -232,8 +232,9 @@ def light_mis(tables: Tables, sampling, points: np.ndarray, frame: np.ndarray, v
 
 
 #: A light whose choice estimate is above this share of all the lights' is evaluated at every render
-#: sample (:func:`light_choice`): at most 1/ALWAYS_SHARE of them.
-ALWAYS_SHARE = 0.25
+#: sample (:func:`light_choice`): at most one, the light a narrow lobe mostly sees, which would
+#: otherwise carry most of the choice's noise.
+ALWAYS_SHARE = 0.5
 #: The share of the others' choice spread evenly over them, so that a light its estimate underrates
 #: still comes up at least this often (÷ their count).
 EVEN_CHOICE_SHARE = 0.25

@@ -382,7 +382,7 @@ def light_choice(term: _NodePathBuild, lights_data: list, luminance) -> list:
     """The lights each render sample evaluates: [(chosen, weight)] per light, ``chosen`` exactly 0 or 1,
     by ``precompute.light_sampling.light_choice`` of the estimates (:func:`_choice_estimate`).
 
-    The lights above ``ALWAYS_SHARE`` of the estimates' sum are chosen at every sample, weight 1;
+    A light above ``ALWAYS_SHARE`` of the estimates' sum is chosen at every sample, weight 1;
     of the others, the pool, a white-noise ξ of the shading position picks the light whose share of
     [0, 1) holds it, weight 1/probability. A Mix Shader whose factor is exactly 0 lets Cycles' SVM
     skip the nodes of the lights not chosen.

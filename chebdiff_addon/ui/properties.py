@@ -319,10 +319,10 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
         description="How many of the scene's lights each render sample evaluates",
         items=[('ALL', "Every Light", "Each render sample evaluates every light: the least noise per sample, "
                                      "a cost that grows with the number of lights"),
-               ('SAMPLED', "Sampled", "Each render sample evaluates the lights that bring most of the light to "
-                                      "the point (at most four) and one of the others, chosen by its "
-                                      "brightness there toward the surface's reflection: a cost that hardly "
-                                      "grows with the lights, a little more noise per sample")],
+               ('SAMPLED', "Sampled", "Each render sample evaluates the light that brings most of the light to "
+                                      "the point and one of the others, chosen by its brightness there toward "
+                                      "the surface's reflection: a cost that hardly grows with the lights, a "
+                                      "little more noise per sample")],
         default='ALL', update=_structure_update,
     )
     # --- the last bake (written by bake_results on the main thread) ------------------------
