@@ -17,9 +17,8 @@ result.
   ``chebdiff_term``, whose XYZ the next draw's term continues; the last one's RGB is the term.
 - The world: per draw its radiance (:class:`.world_light.Radiance`) → ``chebdiff_world``, chained likewise.
 - *Light Sampling: Sampled*: per light ``chebdiff_light_estimate`` → the density texel toward it →
-  ``chebdiff_light_weight`` (the sum of the estimates), then ``chebdiff_light_pool`` per light
-  (the lights always evaluated, the others' sums) and a chain of ``chebdiff_light_choice`` that
-  reads only the evaluated lights' terms; the world's draws are tested
+  ``chebdiff_light_weight`` (the sum of the estimates and the largest), then a chain of
+  ``chebdiff_light_choice`` that reads only the evaluated lights' terms; the world's draws are tested
   against each light by ``chebdiff_light_hit`` instead of through the light scripts.
 
 Every term comes out in the working space's gamut, × Strength × Mask. The scripts' bytecode
@@ -247,13 +246,15 @@ def _open_sky(b: nodes.Builder, shaped: list, draws: list) -> list:
 
 def _sampled_lights(b: nodes.Builder, s: _Builder, lights_data: list, rgb_of):
     """*Light Sampling: Sampled*: the RGB of the lights each render sample evaluates, with the
-    choice of :func:`.diffraction_group.light_choice`: ``chebdiff_light_estimate`` → the density
-    texel → ``chebdiff_light_weight`` (the sum of the estimates), ``chebdiff_light_pool`` (the
-    lights always evaluated, the others' sums), ``chebdiff_light_choice``. ``rgb_of(k)`` builds
-    light k's term, which runs only when it is evaluated."""
+    choice of :func:`.diffraction_group.light_choice`: per light ``chebdiff_light_estimate`` → the
+    density texel → ``chebdiff_light_weight`` (the sum of the estimates and the largest), then a
+    chain of ``chebdiff_light_choice``. ``rgb_of(k)`` builds light k's term, which runs only when it
+    is evaluated."""
+    if light_sampling.ALWAYS_SHARE < 0.5:
+        raise ValueError("chebdiff_light_choice evaluates at most one light at every sample")
     luminance = [float(x) for x in colour_space.working_luminance()]
-    estimates, total = [], None
-    for k, obj, data in lights_data:
+    estimates, total, largest, largest_index = [], None, None, -1
+    for index, (k, obj, data) in enumerate(lights_data):
         estimate = script_node(b, "chebdiff_light_estimate", [
             ("Location", data["location"]), ("Rotation", data["rotation"]), ("Power", data["power"]),
             ("Falloff", light_sampling.falloff(obj.data.type)), ("Colour", data["colour"]), ("Luminance", luminance),
@@ -261,21 +262,16 @@ def _sampled_lights(b: nodes.Builder, s: _Builder, lights_data: list, rgb_of):
         pdf = s.texel(s.tables["sampling"]["pdf"], estimate.outputs["PdfCoordinate"]).outputs["Color"]
         node = script_node(b, "chebdiff_light_weight", [
             ("Irradiance", estimate.outputs["Irradiance"]), ("Inside", estimate.outputs["Inside"]), ("Pdf", pdf),
-            ("HemisphereShare", float(s.meta["hemisphere_share"])), ("TotalIn", total)], label=f"Light {k} Weight")
+            ("HemisphereShare", float(s.meta["hemisphere_share"])), ("Index", index), ("TotalIn", total),
+            ("LargestIn", largest), ("LargestIndexIn", largest_index)], label=f"Light {k} Weight")
         estimates.append(node.outputs["Estimate"])
-        total = node.outputs["Total"]
-    always, pool_total, pool_count = [], 0.0, 0.0
-    for (k, _, _), estimate in zip(lights_data, estimates, strict=True):
-        node = script_node(b, "chebdiff_light_pool", [
-            ("Estimate", estimate), ("Total", total), ("AlwaysShare", light_sampling.ALWAYS_SHARE),
-            ("PoolTotalIn", pool_total), ("PoolCountIn", pool_count)], label=f"Light {k} Pool")
-        always.append(node.outputs["Always"])
-        pool_total, pool_count = node.outputs["PoolTotal"], node.outputs["PoolCount"]
+        total, largest, largest_index = node.outputs["Total"], node.outputs["Largest"], node.outputs["LargestIndex"]
     lower = picked = None
     for index, (k, _, _) in enumerate(lights_data):
         node = script_node(b, "chebdiff_light_choice", [
-            ("Seed", CHOICE_SEED), ("Estimate", estimates[index]), ("Always", always[index]),
-            ("PoolTotal", pool_total), ("PoolCount", pool_count), ("EvenShare", light_sampling.EVEN_CHOICE_SHARE),
+            ("Seed", CHOICE_SEED), ("Index", index), ("Count", len(lights_data)), ("Estimate", estimates[index]),
+            ("Total", total), ("Largest", largest), ("LargestIndex", largest_index),
+            ("AlwaysShare", light_sampling.ALWAYS_SHARE), ("EvenShare", light_sampling.EVEN_CHOICE_SHARE),
             ("Lower", lower if lower is not None else 0.0), ("Last", int(index == len(lights_data) - 1)),
             ("RGB", rgb_of(k)), ("Partial", picked)], label=f"Light {k} Choice")
         lower, picked = node.outputs["Upper"], node.outputs["Sum"]
