@@ -379,7 +379,8 @@ def test_a_signal_during_the_write_leaves_the_previous_file_and_no_partial(tmp_p
     out, own = tmp_path / "t.exr", tmp_path / "t.exr.partial"
     out.write_bytes(b"previous tables")
     own.write_bytes(b"the user's own file")
-    stall = ("import os, sys, time, OpenEXR\n"
+    stall = ("import os, signal, sys, time, OpenEXR\n"
+             "signal.signal(signal.SIGINT, signal.default_int_handler)  # a background job inherits it ignored\n"
              "report = os.fdopen(os.dup(1), 'w')  # OpenEXR's own stdout is captured during the write\n"
              "class Stalling(OpenEXR.File):\n"
              "    def write(self, path):\n"

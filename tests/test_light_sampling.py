@@ -179,15 +179,15 @@ def test_spot_mask_is_cycles_smoothstep():
 
 
 def test_light_choice_is_unbiased_and_bounded():
-    """The lights a sample evaluates: the bright ones always (at most 1/ALWAYS_SHARE of them), one of
-    the rest drawn by its probability; the estimator Σ_always c + c_j/p_j averages to Σ c for any
+    """The lights a sample evaluates: the bright ones always (fewer than 1/ALWAYS_SHARE of them), one
+    of the rest drawn by its probability; the estimator Σ_always c + c_j/p_j averages to Σ c for any
     contributions c, and the pool's probabilities are a distribution with the even share's floor."""
     rng = np.random.default_rng(3)
     estimates = rng.lognormal(0.0, 2.0, (2000, 7)) * (rng.random((2000, 7)) < 0.8)
     estimates[:20] = 0.0  # no estimate at all: every light in the pool, evenly
     always, probability = ls.light_choice(estimates)
     pooled = ~always
-    assert always.sum(axis=-1).max() <= int(1 / ls.ALWAYS_SHARE)
+    assert always.sum(axis=-1).max() == math.ceil(1 / ls.ALWAYS_SHARE) - 1  # above a share a: fewer than 1/a
     assert always.any() and pooled.all(axis=-1)[:20].all()
     with_pool = pooled.any(axis=-1)
     assert np.allclose(probability.sum(axis=-1)[with_pool], 1.0)
