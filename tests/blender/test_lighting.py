@@ -206,6 +206,7 @@ def test_point_like_lights_match_the_specification(case, osl, empty_scene, bpy_m
     assert result["peak"] > 0.01 and result["ok"], result
 
 
+@pytest.mark.every_version
 @pytest.mark.parametrize("osl", [False, True], ids=["nodes", "osl"])
 def test_sampled_lights_converge_to_every_light(osl, empty_scene, bpy_module, tables, tmp_path):
     """Light Sampling "Sampled": each render sample evaluates some of four point-like lights (nodes:
@@ -302,6 +303,7 @@ def chains_per_sample(ext, tables, lights, points, frame, view) -> np.ndarray:
     return always.sum(axis=-1) + (~always).any(axis=-1)
 
 
+@pytest.mark.every_version
 def test_sampled_lights_run_only_their_chains_with_osl(empty_scene, bpy_module, extension, tables, tmp_path):
     """With OSL and *Sampled* light sampling, the scripts of the lights the specification evaluates
     run per shading sample and no others: a probe script in each light's chain, before its choice
