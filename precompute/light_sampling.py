@@ -18,7 +18,8 @@ area light — is integrated by multiple importance sampling (:func:`light_mis`;
 the power heuristic): one point drawn on the light, one direction drawn from the BRDF
 (:mod:`.importance`), each weighted; the average over render samples converges to the
 exact integral over the light's shape. The world is seen through the same BRDF draws
-(:func:`world_xyz`).
+(:func:`world_xyz`). With *Light Sampling: Sampled* a render sample evaluates only some of the
+lights, chosen by their estimated share of the reflection (:func:`light_choice`).
 """
 from __future__ import annotations
 
