@@ -365,7 +365,9 @@ def _choice_estimate(term: _NodePathBuild, obj, data: dict, luminance):
         to_light = b.vmath("SUBTRACT", data["location"], term.position)
         d2 = b.math("MAXIMUM", b.vmath("DOT_PRODUCT", to_light, to_light), 1e-12)
         estimate = b.math("DIVIDE", estimate, b.math("MULTIPLY", d2, spread))
-    direction = light_groups.centre_direction(b, obj.data.type, data, term.position)
+        direction = b.vmath("SCALE", to_light, scale=b.math("INVERSE_SQRT", d2))
+    else:  # a sun: no distance, and its axis for the direction
+        direction = light_groups.sun_axis(b, data["rotation"])
     lobe = term.density(b.local(direction, term.t, term.bt, term.n))
     return b.math("MULTIPLY", b.math("MULTIPLY", b.math("MAXIMUM", estimate, 0.0), lobe),
                   b.math("MAXIMUM", b.vmath("DOT_PRODUCT", data["colour"], luminance), 0.0))

@@ -87,12 +87,9 @@ def _axis(b, rotation, axis):
     return b.node("ShaderNodeVectorRotate", [(0, axis), ("Rotation", rotation)], rotation_type="EULER_XYZ").outputs[0]
 
 
-def centre_direction(b, light_type: str, data: dict, position):
-    """The world-space unit direction from ``position`` toward the light's centre (a sun: its axis),
-    from the light's driven data (:func:`.light_data.light_nodes`)."""
-    if light_type == "SUN":
-        return b.vmath("NORMALIZE", _axis(b, data["rotation"], (0.0, 0.0, 1.0)))
-    return b.vmath("NORMALIZE", b.vmath("SUBTRACT", data["location"], position))
+def sun_axis(b, rotation):
+    """The unit direction toward a sun: its +Z axis in world space, from its XYZ Euler rotation."""
+    return b.vmath("NORMALIZE", _axis(b, rotation, (0.0, 0.0, 1.0)))
 
 
 def _perpendiculars(b, d):
@@ -146,7 +143,7 @@ def sun_group():
     b = nodes.Builder(group)
     gin, gout = nodes.group_io(group, b)
     t, bt, n, _, rotation, power, angle, jitter, brdf = (gin.outputs[i] for i in range(9))
-    axis = b.vmath("NORMALIZE", _axis(b, rotation, (0.0, 0.0, 1.0)))
+    axis = sun_axis(b, rotation)
     half = b.math("MAXIMUM", b.math("MULTIPLY", b.math("MINIMUM", angle, 3.0), 0.5), 1e-6)
     sin_half = b.math("SINE", half)
     radiance = b.math("DIVIDE", power, b.math("MULTIPLY", b.math("MULTIPLY", sin_half, sin_half), math.pi))
