@@ -7,10 +7,10 @@
 
 The demo's snake scene (Cycles on the CPU, SVM nodes or OSL) is rendered once converged (*Every Light*,
 ``--reference-samples``), then ``--repeats`` times (one seed each) at ``--samples`` with *Every Light*
-and with *Sampled*. Times are CPU seconds of the render threads (the best of the repeats), which
-other jobs on a shared machine disturb far less than the wall clock; the RMSE against the converged
-render over the image is the root of the repeats' mean squared error. RMSE falls as 1/√time, so the
-ratio at equal time is (RMSE·√time of Sampled) / (the same of Every Light) (target ≤ 1).
+and with *Sampled*. The time is each setting's CPU seconds per render sample
+(``render_cost.render_cost``: what a production render pays, without the render's fixed part); the RMSE
+against the converged render over the image is the root of the repeats' mean squared error. RMSE falls
+as 1/√time, so the ratio at equal time is (RMSE·√time of Sampled) / (the same of Every Light) (target ≤ 1).
 """
 from __future__ import annotations
 
@@ -18,28 +18,25 @@ import argparse
 import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from render_cost import VIEWS, open_demo  # noqa: E402
+from render_cost import VIEWS, open_demo, render_cost  # noqa: E402
 
 
-def _render(bpy, scene, samples: int) -> tuple[np.ndarray, float]:
+def _render(bpy, scene, samples: int) -> np.ndarray:
     scene.cycles.samples = samples
     path = os.path.join(tempfile.mkdtemp(prefix="chebdiff-noise-"), "frame.exr")
     scene.render.filepath = path
-    start = time.process_time()
     bpy.ops.render.render(write_still=True, scene=scene.name)
-    elapsed = time.process_time() - start
     image = bpy.data.images.load(path)
     pixels = np.array(image.pixels[:], dtype=np.float64).reshape(image.size[1], image.size[0], 4)[..., :3]
     bpy.data.images.remove(image)
     os.remove(path)
-    return pixels, elapsed
+    return pixels
 
 
 def main(argv=None) -> int:
@@ -74,24 +71,20 @@ def main(argv=None) -> int:
         sync_scene(scene)
 
     setting("ALL")
-    _render(bpy, scene, 1)  # warm-up: scene sync and kernels
-    reference, _ = _render(bpy, scene, args.reference_samples)
+    reference = _render(bpy, scene, args.reference_samples)
     measured = {}
     for mode in ("ALL", "SAMPLED"):
         setting(mode)
-        _render(bpy, scene, 1)
-        errors, times = [], []
+        errors = []
         for seed in range(1, args.repeats + 1):
             scene.cycles.seed = seed
-            image, seconds = _render(bpy, scene, args.samples)
-            errors.append(float(np.mean((image - reference) ** 2)))
-            times.append(seconds)
-        measured[mode] = (float(np.sqrt(np.mean(errors))), min(times))
+            errors.append(float(np.mean((_render(bpy, scene, args.samples) - reference) ** 2)))
+        measured[mode] = (float(np.sqrt(np.mean(errors))), render_cost(bpy, scene, args.samples, 2).per_sample)
     (every_rmse, every_s), (sampled_rmse, sampled_s) = measured["ALL"], measured["SAMPLED"]
     # RMSE falls as 1/√time, so rmse·√time compares the two at equal time.
     ratio = sampled_rmse * np.sqrt(sampled_s) / (every_rmse * np.sqrt(every_s))
-    print(f"light_sampling_noise: view={args.view} path={args.path} every-light {every_s:.2f} s CPU "
-          f"rmse={every_rmse:.5f}; sampled {sampled_s:.2f} s CPU rmse={sampled_rmse:.5f} ({args.samples} spp each, "
+    print(f"light_sampling_noise: view={args.view} path={args.path} every-light {every_s:.4f} s CPU per sample "
+          f"rmse={every_rmse:.5f}; sampled {sampled_s:.4f} s rmse={sampled_rmse:.5f} ({args.samples} spp each, "
           f"{args.repeats} seeds); noise ratio sampled/every at equal time={ratio:.3f} "
           f"({args.width}x{args.height}, reference {args.reference_samples} spp, Blender {bpy.app.version_string})",
           flush=True)

@@ -1,25 +1,29 @@
 #!/usr/bin/env python3
-"""Render cost of Diffraction Skin: Cycles CPU time with the skin vs the Principled base alone.
+"""Render cost of Diffraction Skin: Cycles CPU time per render sample with the skin vs the Principled base alone.
 
-    .venv/bin/python benchmarks/render_cost.py [--blend demo.blend] [--samples 16] [--repeats 2]
-        [--width 320 --height 240] [--frame 16] [--lights 1,8,32] [--paths svm,svm-sampled,osl,osl-sampled]
-        [--json out.json]
+    .venv/bin/python benchmarks/render_cost.py [--blend demo.blend] [--samples 32] [--repeats 2]
+        [--width 160 --height 120] [--frame 16] [--lights 1,8,32] [--paths svm,svm-sampled,osl,osl-sampled]
+        [--views demo,close-up] [--json out.json]
 
 The demo's snake scene (eight lights of every kind, the HDRI-like world) is rendered for each
 Cycles shading path — SVM nodes and OSL, each with every light at every sample and with *Sampled*
 light sampling (``-sampled``) — once with the full skin (Principled base + the diffraction group) and once with the
 material output relinked to the Principled base alone (same scene, lights, samples and shading
 path; shadows wherever the path casts them). ``--lights`` sets the scene's light count: the key
-light alone, the demo's eight, or the eight and copies of its glints around the snake. After one
-warm-up render per configuration (scene sync, kernels, OSL compilation) the best of
-``--repeats`` is kept. One line per case:
+light alone, the demo's eight, or the eight and copies of its glints around the snake.
+
+A render's time is a fixed part (scene sync, BVH, image loading, shader compilation, OSL's JIT: seconds
+at these sizes) plus its samples' shading, which is what a production render of many pixels and
+samples pays. Each configuration is therefore rendered at one sample and at ``--samples``,
+alternately ``--repeats`` times after a warm-up, and the cost of a sample is the difference of the
+best times over ``--samples`` − 1. One line per case:
 
     render_cost: view=<demo|close-up> lights=<N> path=<svm|svm-sampled|osl|osl-sampled> ratio=<skin/base>
-        cpu_ratio=<skin/base in CPU time> ...
+        total_ratio=<skin/base of one whole render at --samples> ...
 
-for the demo's camera and for a close-up where the body fills most of the frame. ``ratio`` is of
-wall-clock time; ``cpu_ratio`` of the CPU time of the render threads, which other jobs on a shared
-machine disturb far less.
+``ratio`` is of the CPU time of the render threads per sample, which other jobs on a shared machine
+disturb far less than the wall clock; ``total_ratio`` includes the fixed part, as a short preview
+render pays it.
 """
 from __future__ import annotations
 
@@ -30,6 +34,7 @@ import os
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,12 +68,28 @@ def timed_render(bpy, scene) -> tuple[float, float]:
     return time.perf_counter() - wall, time.process_time() - cpu
 
 
-def _render(bpy, scene, repeats: int) -> tuple[float, float]:
-    """The best (wall, CPU) seconds of ``repeats`` renders after a warm-up."""
+@dataclass
+class RenderCost:
+    """CPU seconds of one render sample and of one whole render at ``samples`` (the best of the repeats)."""
+
+    per_sample: float
+    total: float
+
+
+def render_cost(bpy, scene, samples: int, repeats: int) -> RenderCost:
+    """The scene's :class:`RenderCost`: renders at one sample and at ``samples``, alternately, after a
+    warm-up, so that a slow spell of a shared machine falls on both."""
+    if samples < 2:
+        raise ValueError(f"--samples {samples}: at least 2, so that a sample's cost can be told from the render's")
     scene.render.filepath = os.path.join(tempfile.gettempdir(), "chebdiff_bench.png")
+    scene.cycles.samples = 1
     bpy.ops.render.render(write_still=False, scene=scene.name)  # warm-up
-    times = [timed_render(bpy, scene) for _ in range(repeats)]
-    return min(t[0] for t in times), min(t[1] for t in times)
+    best = {1: math.inf, samples: math.inf}
+    for _ in range(repeats):
+        for count in best:
+            scene.cycles.samples = count
+            best[count] = min(best[count], timed_render(bpy, scene)[1])
+    return RenderCost(max(best[samples] - best[1], 1e-9) / (samples - 1), best[samples])
 
 
 def _set_output(material, owned: dict, base_only: bool) -> None:
@@ -103,10 +124,10 @@ def set_light_count(bpy, scene, count: int) -> int:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--blend", default=str(ROOT / "demo.blend"))
-    parser.add_argument("--samples", type=int, default=16)
+    parser.add_argument("--samples", type=int, default=32, help="the render's samples (the other has one)")
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--width", type=int, default=320)
-    parser.add_argument("--height", type=int, default=240)
+    parser.add_argument("--width", type=int, default=160)
+    parser.add_argument("--height", type=int, default=120)
     parser.add_argument("--frame", type=int, default=16)
     parser.add_argument("--lights", default="8", help="comma-separated light counts (1, 8, or more)")
     parser.add_argument("--paths", default="svm,svm-sampled,osl,osl-sampled",
@@ -118,7 +139,9 @@ def main(argv=None) -> int:
     bpy, make_demo_blend, pkg, scene = open_demo(args.blend, args.frame, args.width, args.height)
     sync_scene = make_demo_blend.submodule(pkg, "chebdiff_addon.shading.material_sync").sync_scene
     owned = make_demo_blend.submodule(pkg, "chebdiff_addon.contract").OWNED_NODES
-    scene.cycles.samples = args.samples
+    # Every sample rendered, and no denoiser: the samples' cost alone.
+    scene.cycles.use_adaptive_sampling = False
+    scene.cycles.use_denoising = False
     skin = bpy.data.materials[make_demo_blend.SKIN]
     results = {"blender": bpy.app.version_string, "samples": args.samples, "resolution": [args.width, args.height],
                "frame": args.frame, "threads": os.cpu_count(), "cases": []}
@@ -136,17 +159,20 @@ def main(argv=None) -> int:
                 skin.chebdiff.light_sampling = "SAMPLED" if path.endswith("-sampled") else "ALL"
                 sync_scene(scene)
                 _set_output(skin, owned, base_only=True)
-                base, base_cpu = _render(bpy, scene, args.repeats)
+                base = render_cost(bpy, scene, args.samples, args.repeats)
                 _set_output(skin, owned, base_only=False)
-                full, full_cpu = _render(bpy, scene, args.repeats)
-                results["cases"].append({"view": view, "lights": used, "path": path, "base_s": base,
-                                         "skin_s": full, "ratio": full / base, "base_cpu_s": base_cpu,
-                                         "skin_cpu_s": full_cpu, "cpu_ratio": full_cpu / base_cpu})
-                print(f"render_cost: view={view} lights={used} path={path} ratio={full / base:.2f} "
-                      f"cpu_ratio={full_cpu / base_cpu:.2f} (Principled only {base:.2f} s, {base_cpu:.2f} s CPU; "
-                      f"Diffraction Skin {full:.2f} s, {full_cpu:.2f} s CPU; L = {skin.chebdiff.L}, "
-                      f"{args.width}x{args.height}, {args.samples} samples, Blender {bpy.app.version_string})",
-                      flush=True)
+                full = render_cost(bpy, scene, args.samples, args.repeats)
+                ratio, total_ratio = full.per_sample / base.per_sample, full.total / base.total
+                results["cases"].append({"view": view, "lights": used, "path": path,
+                                         "base_cpu_s_per_sample": base.per_sample,
+                                         "skin_cpu_s_per_sample": full.per_sample, "ratio": ratio,
+                                         "base_cpu_s": base.total, "skin_cpu_s": full.total,
+                                         "total_ratio": total_ratio})
+                print(f"render_cost: view={view} lights={used} path={path} ratio={ratio:.2f} "
+                      f"total_ratio={total_ratio:.2f} (CPU s per sample: Principled only {base.per_sample:.3f}, "
+                      f"Diffraction Skin {full.per_sample:.3f}; whole render at {args.samples} samples "
+                      f"{base.total:.2f} and {full.total:.2f} s; L = {skin.chebdiff.L}, {args.width}x{args.height}, "
+                      f"Blender {bpy.app.version_string})", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
     return 0
