@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Render cost of Diffraction Skin: Cycles CPU time per render sample with the skin vs the Principled base alone.
 
-    .venv/bin/python benchmarks/render_cost.py [--blend demo.blend] [--samples 32] [--repeats 2]
+    .venv/bin/python benchmarks/render_cost.py [--blend demo.blend] [--samples 32] [--repeats 3]
         [--width 160 --height 120] [--frame 16] [--lights 1,8,32] [--paths svm,svm-sampled,osl,osl-sampled]
         [--views demo,close-up] [--json out.json]
 
@@ -15,8 +15,9 @@ light alone, the demo's eight, or the eight and copies of its glints around the 
 A render's time is a fixed part (scene sync, BVH, image loading, shader compilation, OSL's JIT: seconds
 at these sizes) plus its samples' shading, which is what a production render of many pixels and
 samples pays. Each configuration is therefore rendered at one sample and at ``--samples``,
-alternately ``--repeats`` times after a warm-up, and the cost of a sample is the difference of the
-best times over ``--samples`` − 1. One line per case:
+skin and base in turn, ``--repeats`` times after a warm-up, and the cost of a sample is the
+difference of the times over ``--samples`` − 1; ``ratio`` is the median of the repeats' ratios, each
+from renders that ran close together. One line per case:
 
     render_cost: view=<demo|close-up> lights=<N> path=<svm|svm-sampled|osl|osl-sampled> ratio=<skin/base>
         total_ratio=<skin/base of one whole render at --samples> ...
@@ -31,6 +32,7 @@ import argparse
 import json
 import math
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -76,20 +78,35 @@ class RenderCost:
     total: float
 
 
-def render_cost(bpy, scene, samples: int, repeats: int) -> RenderCost:
-    """The scene's :class:`RenderCost`: renders at one sample and at ``samples``, alternately, after a
-    warm-up, so that a slow spell of a shared machine falls on both."""
+def render_costs(bpy, scene, settings: dict, samples: int, repeats: int) -> tuple[dict, list]:
+    """({name: :class:`RenderCost`}, [per repeat: {name: CPU s per sample}]) of the scene under each of
+    ``settings`` ({name: a function that applies it}). Each repeat renders every setting at one sample
+    and at ``samples``, after a warm-up render of each, so that a slow spell of a shared machine falls
+    on all of them."""
     if samples < 2:
         raise ValueError(f"--samples {samples}: at least 2, so that a sample's cost can be told from the render's")
     scene.render.filepath = os.path.join(tempfile.gettempdir(), "chebdiff_bench.png")
     scene.cycles.samples = 1
-    bpy.ops.render.render(write_still=False, scene=scene.name)  # warm-up
-    best = {1: math.inf, samples: math.inf}
+    for apply in settings.values():
+        apply()
+        bpy.ops.render.render(write_still=False, scene=scene.name)  # warm-up
+    rounds, totals = [], []
     for _ in range(repeats):
-        for count in best:
-            scene.cycles.samples = count
-            best[count] = min(best[count], timed_render(bpy, scene)[1])
-    return RenderCost(max(best[samples] - best[1], 1e-9) / (samples - 1), best[samples])
+        times = {}
+        for name, apply in settings.items():
+            apply()
+            for count in (1, samples):
+                scene.cycles.samples = count
+                times[name, count] = timed_render(bpy, scene)[1]
+        rounds.append({name: max(times[name, samples] - times[name, 1], 1e-9) / (samples - 1) for name in settings})
+        totals.append({name: times[name, samples] for name in settings})
+    costs = {name: RenderCost(min(r[name] for r in rounds), min(t[name] for t in totals)) for name in settings}
+    return costs, rounds
+
+
+def render_cost(bpy, scene, samples: int, repeats: int) -> RenderCost:
+    """The scene's :class:`RenderCost` as it is (:func:`render_costs` of one setting)."""
+    return render_costs(bpy, scene, {"scene": lambda: None}, samples, repeats)[0]["scene"]
 
 
 def _set_output(material, owned: dict, base_only: bool) -> None:
@@ -125,7 +142,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--blend", default=str(ROOT / "demo.blend"))
     parser.add_argument("--samples", type=int, default=32, help="the render's samples (the other has one)")
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--width", type=int, default=160)
     parser.add_argument("--height", type=int, default=120)
     parser.add_argument("--frame", type=int, default=16)
@@ -158,11 +175,13 @@ def main(argv=None) -> int:
                 scene.cycles.shading_system = path.startswith("osl")
                 skin.chebdiff.light_sampling = "SAMPLED" if path.endswith("-sampled") else "ALL"
                 sync_scene(scene)
-                _set_output(skin, owned, base_only=True)
-                base = render_cost(bpy, scene, args.samples, args.repeats)
-                _set_output(skin, owned, base_only=False)
-                full = render_cost(bpy, scene, args.samples, args.repeats)
-                ratio, total_ratio = full.per_sample / base.per_sample, full.total / base.total
+                costs, rounds = render_costs(bpy, scene, {
+                    "base": lambda: _set_output(skin, owned, base_only=True),
+                    "skin": lambda: _set_output(skin, owned, base_only=False)}, args.samples, args.repeats)
+                base, full = costs["base"], costs["skin"]
+                # The median of the repeats' own ratios: each repeat's renders ran close together.
+                ratio = statistics.median(r["skin"] / r["base"] for r in rounds)
+                total_ratio = full.total / base.total
                 results["cases"].append({"view": view, "lights": used, "path": path,
                                          "base_cpu_s_per_sample": base.per_sample,
                                          "skin_cpu_s_per_sample": full.per_sample, "ratio": ratio,

@@ -67,7 +67,7 @@ XYZ_GROUP = "chebdiff XYZ to RGB"
 GAMUT_GROUP = "chebdiff Gamut"
 GAMUT_VERSION = 2
 #: The layout of a group's inside: a group built by another layout is rebuilt.
-FORMAT_VERSION = 7
+FORMAT_VERSION = 8
 #: Scale of the shading position fed to the white noise that jitters light samples.
 JITTER_SCALE = 1.0e4
 #: The largest luminance throughput (f cos θi / p) of one BRDF draw (:func:`capped_throughput`): an
@@ -89,13 +89,39 @@ def traces_shadows(path: str, mode: str) -> bool:
     return path == "NODES" and mode == "LINEAR" and has_raycast()
 
 
+#: A shadow ray stops this fraction short of its light's own point.
+SHADOW_RAY_SHORTFALL = 1.0e-5
+
+
 def visible(b: nodes.Builder, origin, ray):
     """1 where the segment ``ray`` (world space, its length the distance) from ``origin`` meets no
     surface, else 0: a Raycast node, stopped just short of the light's own point."""
-    length = b.math("MULTIPLY", b.vmath("LENGTH", ray), 1.0 - 1e-5)
+    length = b.math("MULTIPLY", b.vmath("LENGTH", ray), 1.0 - SHADOW_RAY_SHORTFALL)
     hit = b.node("ShaderNodeRaycast", [("Position", origin), ("Direction", b.vmath("NORMALIZE", ray)),
                                        ("Length", length)]).outputs["Is Hit"]
     return b.math("SUBTRACT", 1.0, hit)
+
+
+class _DrawRay:
+    """The one ray a BRDF draw casts, from the shading point along the drawn direction to the world
+    (``contract.FAR_DISTANCE``): its nearest surface decides both whether the world is open there
+    and whether a light the draw meets is in view, as a ray of its own up to that light would."""
+
+    def __init__(self, b: nodes.Builder, origin, direction):
+        node = b.node("ShaderNodeRaycast", [("Position", origin), ("Direction", direction),
+                                            ("Length", contract.FAR_DISTANCE * (1.0 - SHADOW_RAY_SHORTFALL))])
+        self.b, self.is_hit, self.distance = b, node.outputs["Is Hit"], node.outputs["Hit Distance"]
+
+    def open_sky(self):
+        """1 where the ray meets no surface."""
+        return self.b.math("SUBTRACT", 1.0, self.is_hit)
+
+    def visible(self, ray):
+        """1 where no surface lies before the end of ``ray`` (along this draw, its length the light's
+        distance), stopped just short of it as :func:`visible`."""
+        b = self.b
+        length = b.math("MULTIPLY", b.vmath("LENGTH", ray), 1.0 - SHADOW_RAY_SHORTFALL)
+        return b.math("SUBTRACT", 1.0, b.math("MULTIPLY", self.is_hit, b.math("LESS_THAN", self.distance, length)))
 
 
 # --------------------------------------------------------------------------- colour
@@ -182,6 +208,7 @@ class _NodePathBuild:
         self.pairs = pairs
         self._groups: dict[str, object] = {}
         self._draws = None
+        self._draw_rays: list[_DrawRay] = []
         #: per BRDF draw: the Hit sockets of the area lights it may meet (they hide the world behind).
         self.hits: list[list] = [[] for _ in range(pairs)]
 
@@ -206,6 +233,15 @@ class _NodePathBuild:
         """:func:`visible` from this shading point, or 1 without shadow rays."""
         return visible(self.b, self.origin, ray) if self.origin is not None else 1.0
 
+    def draw_visible(self, j: int, ray):
+        """Whether draw ``j`` sees the end of ``ray``, a segment along it (:class:`_DrawRay`); 1 without
+        shadow rays."""
+        return self._draw_rays[j].visible(ray) if self.origin is not None else 1.0
+
+    def open_sky(self, j: int):
+        """Whether draw ``j`` meets no surface (:class:`_DrawRay`); 1 without shadow rays."""
+        return self._draw_rays[j].open_sky() if self.origin is not None else 1.0
+
     def world(self, local):
         b = self.b
         x, y, z = b.separate(local)
@@ -225,7 +261,10 @@ class _NodePathBuild:
                 xyz = self.lookup(light)
                 if self.tables["meta"]["units"] == "physical":  # relative units bound no throughput
                     xyz = capped_throughput(b, xyz, density)
-                self._draws.append((light, self.world(light), density, xyz))
+                direction = self.world(light)
+                if self.origin is not None:
+                    self._draw_rays.append(_DrawRay(b, self.origin, direction))
+                self._draws.append((light, direction, density, xyz))
         return self._draws
 
 
@@ -269,7 +308,7 @@ def _shape_integral(term: _NodePathBuild, group, inputs: list, seed: float, name
         light_weight = b.math("MULTIPLY", _power_weight(b, node.outputs["Light Density"],
                                                         term.density(node.outputs["Light"])),
                               b.math("MULTIPLY", radiance, term.visible(node.outputs["Shadow Ray"])))
-        hit = b.math("MULTIPLY", node.outputs["Hit"], term.visible(node.outputs["Hit Ray"]))
+        hit = b.math("MULTIPLY", node.outputs["Hit"], term.draw_visible(j, node.outputs["Hit Ray"]))
         hit_weight = b.math("MULTIPLY", _power_weight(b, draw_density, node.outputs["Hit Density"]),
                             b.math("MULTIPLY", radiance, hit))
         xyz = b.vmath("ADD", b.vmath("SCALE", term.lookup(node.outputs["Light"]), scale=light_weight),
@@ -342,7 +381,7 @@ def _world(term: _NodePathBuild, world: dict, to_rgb):
     radiance_of = world_light.Radiance(b, world)
     total = None
     for j, (_, draw_world, draw_density, draw_xyz) in enumerate(term.draws()):
-        open_sky = term.visible(b.vmath("SCALE", draw_world, scale=contract.FAR_DISTANCE))
+        open_sky = term.open_sky(j)
         for hit in term.hits[j]:
             open_sky = b.math("MULTIPLY", open_sky, b.math("SUBTRACT", 1.0, hit))
         valid = b.math("GREATER_THAN", draw_density, 0.0)
