@@ -2,13 +2,14 @@
 """Noise at equal render time: Light Sampling *Every Light* against *Sampled* on the demo.
 
     .venv/bin/python benchmarks/light_sampling_noise.py [--blend demo.blend] [--samples 16]
-        [--reference-samples 512] [--repeats 3] [--width 160 --height 120] [--frame 16] [--view demo|close-up]
-        [--path svm|osl]
+        [--reference-samples 512] [--timing-samples 32] [--repeats 3] [--width 160 --height 120]
+        [--frame 16] [--view demo|close-up] [--path svm|osl]
 
 The demo's snake scene (Cycles on the CPU, SVM nodes or OSL) is rendered once converged (*Every Light*,
 ``--reference-samples``), then ``--repeats`` times (one seed each) at ``--samples`` with *Every Light*
-and with *Sampled*. The time is each setting's CPU seconds per render sample
-(``render_cost.render_cost``: what a production render pays, without the render's fixed part); the RMSE
+and with *Sampled*. The time is each setting's CPU seconds per render sample, from renders of one and
+of ``--timing-samples`` samples (``render_cost.render_costs``, the two settings in turn: what a
+production render pays, without a render's fixed part), their ratio the median of the repeats'; the RMSE
 against the converged render over the image is the root of the repeats' mean squared error. RMSE falls
 as 1/√time, so the ratio at equal time is (RMSE·√time of Sampled) / (the same of Every Light) (target ≤ 1).
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import tempfile
 from pathlib import Path
@@ -24,7 +26,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from render_cost import VIEWS, open_demo, render_cost  # noqa: E402
+from render_cost import VIEWS, open_demo, render_costs  # noqa: E402
 
 
 def _render(bpy, scene, samples: int) -> np.ndarray:
@@ -44,6 +46,7 @@ def main(argv=None) -> int:
     parser.add_argument("--blend", default=str(ROOT / "demo.blend"))
     parser.add_argument("--samples", type=int, default=16)
     parser.add_argument("--reference-samples", type=int, default=512)
+    parser.add_argument("--timing-samples", type=int, default=32, help="samples of the renders timed")
     parser.add_argument("--repeats", type=int, default=3, help="renders per setting, one seed each")
     parser.add_argument("--width", type=int, default=160)
     parser.add_argument("--height", type=int, default=120)
@@ -72,22 +75,24 @@ def main(argv=None) -> int:
 
     setting("ALL")
     reference = _render(bpy, scene, args.reference_samples)
-    measured = {}
+    rmse = {}
     for mode in ("ALL", "SAMPLED"):
         setting(mode)
         errors = []
         for seed in range(1, args.repeats + 1):
             scene.cycles.seed = seed
             errors.append(float(np.mean((_render(bpy, scene, args.samples) - reference) ** 2)))
-        measured[mode] = (float(np.sqrt(np.mean(errors))), render_cost(bpy, scene, args.samples, 2).per_sample)
-    (every_rmse, every_s), (sampled_rmse, sampled_s) = measured["ALL"], measured["SAMPLED"]
+        rmse[mode] = float(np.sqrt(np.mean(errors)))
+    costs, rounds = render_costs(bpy, scene, {mode: lambda mode=mode: setting(mode) for mode in rmse},
+                                 args.timing_samples, 2)
+    time_ratio = statistics.median(r["SAMPLED"] / r["ALL"] for r in rounds)
     # RMSE falls as 1/√time, so rmse·√time compares the two at equal time.
-    ratio = sampled_rmse * np.sqrt(sampled_s) / (every_rmse * np.sqrt(every_s))
-    print(f"light_sampling_noise: view={args.view} path={args.path} every-light {every_s:.4f} s CPU per sample "
-          f"rmse={every_rmse:.5f}; sampled {sampled_s:.4f} s rmse={sampled_rmse:.5f} ({args.samples} spp each, "
-          f"{args.repeats} seeds); noise ratio sampled/every at equal time={ratio:.3f} "
-          f"({args.width}x{args.height}, reference {args.reference_samples} spp, Blender {bpy.app.version_string})",
-          flush=True)
+    ratio = rmse["SAMPLED"] / rmse["ALL"] * np.sqrt(time_ratio)
+    print(f"light_sampling_noise: view={args.view} path={args.path} every-light {costs['ALL'].per_sample:.4f} s CPU "
+          f"per sample rmse={rmse['ALL']:.5f}; sampled {costs['SAMPLED'].per_sample:.4f} s rmse={rmse['SAMPLED']:.5f} "
+          f"({args.samples} spp each, {args.repeats} seeds); time per sample sampled/every={time_ratio:.3f}; "
+          f"noise ratio sampled/every at equal time={ratio:.3f} ({args.width}x{args.height}, reference "
+          f"{args.reference_samples} spp, Blender {bpy.app.version_string})", flush=True)
     return 0
 
 

@@ -104,11 +104,6 @@ def render_costs(bpy, scene, settings: dict, samples: int, repeats: int) -> tupl
     return costs, rounds
 
 
-def render_cost(bpy, scene, samples: int, repeats: int) -> RenderCost:
-    """The scene's :class:`RenderCost` as it is (:func:`render_costs` of one setting)."""
-    return render_costs(bpy, scene, {"scene": lambda: None}, samples, repeats)[0]["scene"]
-
-
 def _set_output(material, owned: dict, base_only: bool) -> None:
     """The skin, or its Principled base alone."""
     tree = material.node_tree
