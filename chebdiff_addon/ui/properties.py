@@ -321,8 +321,8 @@ class ChebdiffMaterialSettings(bpy.types.PropertyGroup):
                                      "a cost that grows with the number of lights"),
                ('SAMPLED', "Sampled", "Each render sample evaluates the light that brings most of the light to "
                                       "the point and one of the others, chosen by its brightness there toward "
-                                      "the surface's reflection: a cost that hardly grows with the lights, a "
-                                      "little more noise per sample")],
+                                      "the surface's reflection: a cost that grows far more slowly with the "
+                                      "lights, a little more noise per sample and less at equal render time")],
         default='ALL', update=_structure_update,
     )
     # --- the last bake (written by bake_results on the main thread) ------------------------
