@@ -726,6 +726,31 @@ def test_cycles_without_raycast_builds_no_shadow_rays(empty_scene, bpy_module, t
     assert not [n for n in diffraction_tree(material).nodes if n.bl_idname == "ShaderNodeRaycast"]
 
 
+def test_each_brdf_draw_casts_one_shadow_ray(empty_scene, bpy_module, tables):
+    """In the node path a BRDF draw's one Raycast, to the world's distance, serves the world and every
+    light the draw may meet (its nearest surface against the light's distance): one ray per light
+    sample and one per draw, not one more per light of visible size."""
+    bpy = bpy_module
+    pkg = empty_scene
+    if not pkg.chebdiff_addon.shading.diffraction_group.has_raycast():
+        pytest.skip("Blender before 5.2 has no Raycast node: no shadow rays in the node path")
+    material, _ = scene_without_sun(bpy, pkg, tables, size=8)
+    for kind in ("area", "sphere"):
+        light_kind, location, rotation, settings = SHAPED[kind]
+        add_light(bpy, light_kind, location, rotation, **settings)
+    material.chebdiff.soft_samples = 2
+    pkg.chebdiff_addon.shading.skin_material.refresh(material, bpy.context.scene)
+    tree = diffraction_tree(material)
+    draws = [n for n in tree.nodes if n.name.startswith("BRDF Draw ")]
+    light_samples = [n for n in tree.nodes if n.name.startswith("Light ") and " Sample" in n.name]
+    rays = [n for n in tree.nodes if n.bl_idname == "ShaderNodeRaycast"]
+    far = pkg.chebdiff_addon.contract.FAR_DISTANCE
+    draw_rays = [n for n in rays if not n.inputs["Length"].is_linked and n.inputs["Length"].default_value > 0.5 * far]
+    assert len(draws) == 2 and len(light_samples) == 4  # two lights of visible size, two draws each
+    assert len(draw_rays) == len(draws)
+    assert len(rays) == len(light_samples) + len(draws)
+
+
 @pytest.mark.parametrize("engine", ["cycles", "eevee"])
 def test_a_saturated_laser_emits_no_negative_light(engine, empty_scene, bpy_module, tmp_path):
     """A 450 nm laser line's colour lies outside Rec.709: mapped into the gamut, no pixel is negative."""
