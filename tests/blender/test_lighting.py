@@ -726,6 +726,7 @@ def test_cycles_without_raycast_builds_no_shadow_rays(empty_scene, bpy_module, t
     assert not [n for n in diffraction_tree(material).nodes if n.bl_idname == "ShaderNodeRaycast"]
 
 
+@pytest.mark.every_version
 def test_each_brdf_draw_casts_one_shadow_ray(empty_scene, bpy_module, tables):
     """In the node path a BRDF draw's one Raycast, to the world's distance, serves the world and every
     light the draw may meet (its nearest surface against the light's distance): one ray per light
