@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import sys
 import tempfile
 from pathlib import Path
@@ -26,7 +25,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from render_cost import VIEWS, open_demo, render_costs  # noqa: E402
+from render_cost import VIEWS, median_ratio, open_demo, render_costs  # noqa: E402
 
 
 def _render(bpy, scene, samples: int) -> np.ndarray:
@@ -85,7 +84,7 @@ def main(argv=None) -> int:
         rmse[mode] = float(np.sqrt(np.mean(errors)))
     costs, rounds = render_costs(bpy, scene, {mode: lambda mode=mode: setting(mode) for mode in rmse},
                                  args.timing_samples, 2)
-    time_ratio = statistics.median(r["SAMPLED"] / r["ALL"] for r in rounds)
+    time_ratio = median_ratio(rounds, "SAMPLED", "ALL")
     # RMSE falls as 1/√time, so rmse·√time compares the two at equal time.
     ratio = rmse["SAMPLED"] / rmse["ALL"] * np.sqrt(time_ratio)
     print(f"light_sampling_noise: view={args.view} path={args.path} every-light {costs['ALL'].per_sample:.4f} s CPU "

@@ -62,12 +62,12 @@ def open_demo(blend: str, frame: int, width: int, height: int):
     return bpy, make_demo_blend, pkg, scene
 
 
-def timed_render(bpy, scene) -> tuple[float, float]:
-    """(wall-clock s, CPU s of every thread of this process) of one render: on a machine shared with
-    other jobs the CPU time still measures the render's own work."""
-    wall, cpu = time.perf_counter(), time.process_time()
+def timed_render(bpy, scene) -> float:
+    """CPU seconds of every thread of this process in one render: on a machine shared with other jobs
+    the CPU time still measures the render's own work."""
+    cpu = time.process_time()
     bpy.ops.render.render(write_still=False, scene=scene.name)
-    return time.perf_counter() - wall, time.process_time() - cpu
+    return time.process_time() - cpu
 
 
 @dataclass
@@ -97,11 +97,17 @@ def render_costs(bpy, scene, settings: dict, samples: int, repeats: int) -> tupl
             apply()
             for count in (1, samples):
                 scene.cycles.samples = count
-                times[name, count] = timed_render(bpy, scene)[1]
+                times[name, count] = timed_render(bpy, scene)
         rounds.append({name: max(times[name, samples] - times[name, 1], 1e-9) / (samples - 1) for name in settings})
         totals.append({name: times[name, samples] for name in settings})
     costs = {name: RenderCost(min(r[name] for r in rounds), min(t[name] for t in totals)) for name in settings}
     return costs, rounds
+
+
+def median_ratio(rounds: list, name: str, against: str) -> float:
+    """The median over :func:`render_costs`' repeats of setting ``name``'s time per sample over
+    ``against``'s: each repeat's renders ran close together."""
+    return statistics.median(r[name] / r[against] for r in rounds)
 
 
 def _set_output(material, owned: dict, base_only: bool) -> None:
@@ -174,8 +180,7 @@ def main(argv=None) -> int:
                     "base": lambda: _set_output(skin, owned, base_only=True),
                     "skin": lambda: _set_output(skin, owned, base_only=False)}, args.samples, args.repeats)
                 base, full = costs["base"], costs["skin"]
-                # The median of the repeats' own ratios: each repeat's renders ran close together.
-                ratio = statistics.median(r["skin"] / r["base"] for r in rounds)
+                ratio = median_ratio(rounds, "skin", "base")
                 total_ratio = full.total / base.total
                 results["cases"].append({"view": view, "lights": used, "path": path,
                                          "base_cpu_s_per_sample": base.per_sample,
