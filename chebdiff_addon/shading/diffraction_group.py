@@ -93,12 +93,16 @@ def traces_shadows(path: str, mode: str) -> bool:
 SHADOW_RAY_SHORTFALL = 1.0e-5
 
 
+def _stopped_short(b: nodes.Builder, ray):
+    """How far a shadow ray along the segment ``ray`` looks: its length, just short of the light's point."""
+    return b.math("MULTIPLY", b.vmath("LENGTH", ray), 1.0 - SHADOW_RAY_SHORTFALL)
+
+
 def visible(b: nodes.Builder, origin, ray):
     """1 where the segment ``ray`` (world space, its length the distance) from ``origin`` meets no
     surface, else 0: a Raycast node, stopped just short of the light's own point."""
-    length = b.math("MULTIPLY", b.vmath("LENGTH", ray), 1.0 - SHADOW_RAY_SHORTFALL)
     hit = b.node("ShaderNodeRaycast", [("Position", origin), ("Direction", b.vmath("NORMALIZE", ray)),
-                                       ("Length", length)]).outputs["Is Hit"]
+                                       ("Length", _stopped_short(b, ray))]).outputs["Is Hit"]
     return b.math("SUBTRACT", 1.0, hit)
 
 
@@ -120,8 +124,8 @@ class _DrawRay:
         """1 where no surface lies before the end of ``ray`` (along this draw, its length the light's
         distance), stopped just short of it as :func:`visible`."""
         b = self.b
-        length = b.math("MULTIPLY", b.vmath("LENGTH", ray), 1.0 - SHADOW_RAY_SHORTFALL)
-        return b.math("SUBTRACT", 1.0, b.math("MULTIPLY", self.is_hit, b.math("LESS_THAN", self.distance, length)))
+        nearer = b.math("LESS_THAN", self.distance, _stopped_short(b, ray))
+        return b.math("SUBTRACT", 1.0, b.math("MULTIPLY", self.is_hit, nearer))
 
 
 # --------------------------------------------------------------------------- colour
