@@ -25,7 +25,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from render_cost import VIEWS, median_ratio, open_demo, render_costs  # noqa: E402
+from render_cost import VIEWS, median_ratio, open_demo, render_costs, set_view  # noqa: E402
 
 
 def _render(bpy, scene, samples: int) -> np.ndarray:
@@ -56,16 +56,10 @@ def main(argv=None) -> int:
 
     bpy, make_demo_blend, pkg, scene = open_demo(args.blend, args.frame, args.width, args.height)
     sync_scene = make_demo_blend.submodule(pkg, "chebdiff_addon.shading.material_sync").sync_scene
-    if VIEWS[args.view] is not None:
-        location, target = VIEWS[args.view]
-        scene.camera.animation_data_clear()
-        scene.camera.location = location
-        make_demo_blend.look_at(scene.camera, target)
+    set_view(make_demo_blend, scene.camera, args.view)
     scene.render.image_settings.file_format = "OPEN_EXR"
     scene.render.image_settings.color_depth = "32"
     scene.cycles.shading_system = args.path == "osl"
-    scene.cycles.use_denoising = False
-    scene.cycles.use_adaptive_sampling = False
     skin = bpy.data.materials[make_demo_blend.SKIN]
 
     def setting(mode: str) -> None:

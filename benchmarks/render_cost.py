@@ -45,7 +45,8 @@ VIEWS = {"demo": None, "close-up": ((-1.2, 0.12, 0.5), (-1.2, 0.3, 0.1))}
 
 def open_demo(blend: str, frame: int, width: int, height: int):
     """(bpy, make_demo_blend, the add-on package, the "Snake" scene) of ``blend`` opened at ``frame``,
-    ``width`` × ``height``, on the CPU, in a throw-away Blender user folder."""
+    ``width`` × ``height``, on the CPU, every sample rendered and none denoised (the samples' cost alone),
+    in a throw-away Blender user folder."""
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="chebdiff-bench-"))
     sys.path.insert(0, str(ROOT / "scripts"))
     import bpy
@@ -59,7 +60,18 @@ def open_demo(blend: str, frame: int, width: int, height: int):
     scene.frame_set(frame)
     scene.render.resolution_x, scene.render.resolution_y = width, height
     scene.cycles.device = "CPU"
+    scene.cycles.use_adaptive_sampling = False
+    scene.cycles.use_denoising = False
     return bpy, make_demo_blend, pkg, scene
+
+
+def set_view(make_demo_blend, camera, view: str) -> None:
+    """Pose ``camera`` for one of :data:`VIEWS`; "demo" keeps the demo's own animated camera."""
+    pose = VIEWS[view]
+    if pose is not None:  # the body filling most of the frame: the skin's worst case
+        camera.animation_data_clear()
+        camera.location = pose[0]
+        make_demo_blend.look_at(camera, pose[1])
 
 
 def timed_render(bpy, scene) -> float:
@@ -157,19 +169,11 @@ def main(argv=None) -> int:
     bpy, make_demo_blend, pkg, scene = open_demo(args.blend, args.frame, args.width, args.height)
     sync_scene = make_demo_blend.submodule(pkg, "chebdiff_addon.shading.material_sync").sync_scene
     owned = make_demo_blend.submodule(pkg, "chebdiff_addon.contract").OWNED_NODES
-    # Every sample rendered, and no denoiser: the samples' cost alone.
-    scene.cycles.use_adaptive_sampling = False
-    scene.cycles.use_denoising = False
     skin = bpy.data.materials[make_demo_blend.SKIN]
     results = {"blender": bpy.app.version_string, "samples": args.samples, "resolution": [args.width, args.height],
                "frame": args.frame, "threads": os.cpu_count(), "cases": []}
-    camera = scene.camera
     for view in args.views.split(","):
-        pose = VIEWS[view]
-        if pose is not None:  # the body filling most of the frame: the skin's worst case
-            camera.animation_data_clear()
-            camera.location = pose[0]
-            make_demo_blend.look_at(camera, pose[1])
+        set_view(make_demo_blend, scene.camera, view)
         for count in (int(c) for c in args.lights.split(",")):
             used = set_light_count(bpy, scene, count)
             for path in args.paths.split(","):

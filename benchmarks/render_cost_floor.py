@@ -74,12 +74,7 @@ def main(argv=None) -> int:
     nodes = make_demo_blend.submodule(pkg, "chebdiff_addon.shading.nodes")
     owned = make_demo_blend.submodule(pkg, "chebdiff_addon.contract").OWNED_NODES
     sync_scene = make_demo_blend.submodule(pkg, "chebdiff_addon.shading.material_sync").sync_scene
-    scene.cycles.use_adaptive_sampling = False
-    scene.cycles.use_denoising = False
-    camera = scene.camera
-    camera.animation_data_clear()
-    camera.location = render_cost.VIEWS["close-up"][0]
-    make_demo_blend.look_at(camera, render_cost.VIEWS["close-up"][1])
+    render_cost.set_view(make_demo_blend, scene.camera, "close-up")
     lights = render_cost.set_light_count(bpy, scene, 1)
     skin = bpy.data.materials[make_demo_blend.SKIN]
     skin.chebdiff.light_sampling = "ALL"
