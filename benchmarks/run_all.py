@@ -10,8 +10,8 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SCRIPTS = ["precompute_speed.py", "glsl_speed.py", "render_cost.py", "render_cost_floor.py",
-           "light_sampling_noise.py", "scene_fit_gain.py", "taylor_centring.py"]
+SCRIPTS = ["precompute_speed.py", "glsl_speed.py", "render_cost.py", "light_sampling_noise.py", "scene_fit_gain.py",
+           "taylor_centring.py"]
 
 
 def main() -> int:
