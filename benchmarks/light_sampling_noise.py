@@ -27,6 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from render_cost import VIEWS, median_ratio, open_demo, render_costs, set_view  # noqa: E402
 
+#: Rounds of the two settings' timed renders (``render_costs``' repeats), apart from the seeds' renders.
+TIMING_REPEATS = 2
+
 
 def _render(bpy, scene, samples: int) -> np.ndarray:
     scene.cycles.samples = samples
@@ -77,7 +80,7 @@ def main(argv=None) -> int:
             errors.append(float(np.mean((_render(bpy, scene, args.samples) - reference) ** 2)))
         rmse[mode] = float(np.sqrt(np.mean(errors)))
     costs, rounds = render_costs(bpy, scene, {mode: lambda mode=mode: setting(mode) for mode in rmse},
-                                 args.timing_samples, 2)
+                                 args.timing_samples, TIMING_REPEATS)
     time_ratio = median_ratio(rounds, "SAMPLED", "ALL")
     # RMSE falls as 1/√time, so rmse·√time compares the two at equal time.
     ratio = rmse["SAMPLED"] / rmse["ALL"] * np.sqrt(time_ratio)
