@@ -15,7 +15,9 @@ cosine-weighted hemisphere (so that every direction can be drawn):
   area_ab)``, n the slot counts (a cell without slots has density 0);
 - with probability :data:`HEMISPHERE_SHARE` the direction is drawn cosine-weighted over the
   hemisphere instead, i.e. uniformly over the unit disk of ωi's (x, y): density 1/π in (u, v)
-  over the disk |(u, v) + ωv_xy| < 1.
+  over the disk |(u, v) + ωv_xy| < 1;
+- for choosing among lights, the same mixture's mean density over equal cells of the grid's square
+  (:func:`choice_grid`), read as one texel where the exact cell takes the grid's power law.
 
 A direction ωi follows from (u, v) = −(ωi + ωv)_xy, and du dv = cos θi dωi, so its density
 in solid angle is the (u, v) density × cos θi (:func:`mixture_pdf`).
@@ -43,6 +45,7 @@ class SamplingTables:
     row_slots: np.ndarray  # (K_row,) int: the row b of each slot
     column_slots: np.ndarray  # (rows, K_col) int: the column a of each slot of row b
     pdf: np.ndarray  # (rows, columns) float64: density in (u, v) of cell (a, b), [b, a]
+    choice: np.ndarray  # (rows, columns) float64: :func:`choice_grid` of ``pdf``, [j, i]
 
     @property
     def edges(self) -> np.ndarray:
@@ -83,7 +86,33 @@ def build(tables: Tables, row_oversampling: int = DEFAULT_ROW_OVERSAMPLING,
     for b in np.flatnonzero(row_counts):
         column_slot_index[b] = np.repeat(np.arange(mass.shape[1]), column_counts[b])
     probability = (row_counts[:, None] / row_slots.size) * (column_counts / column_slots)
-    return SamplingTables(tables.grid, row_slots, column_slot_index, probability / area)
+    pdf = probability / area
+    return SamplingTables(tables.grid, row_slots, column_slot_index, pdf, choice_grid(pdf, edges))
+
+
+def choice_grid(pdf: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """(cells, cells) [j, i]: the mixture's density in (u, v) averaged over each of the equal cells
+    that split the grid's square [−E, E]² as ``edges`` (the grid's samples, E = edges[-1]) split it
+    unequally: (1 − α)·(the mean of ``pdf`` over cell (i, j)) + α/π, α = :data:`HEMISPHERE_SHARE`.
+
+    The mean keeps each cell's probability, so a lobe narrower than a cell is spread over it rather
+    than lost."""
+    equal = np.linspace(edges[0], edges[-1], len(edges))
+    overlap = np.clip(np.minimum(equal[1:, None], edges[None, 1:]) - np.maximum(equal[:-1, None], edges[None, :-1]),
+                      0.0, None)  # [i, a]: the length cell i of ``equal`` shares with cell a of ``edges``
+    width = np.diff(equal)
+    mean = overlap @ pdf @ overlap.T / (width[:, None] * width[None, :])
+    return (1.0 - HEMISPHERE_SHARE) * mean + HEMISPHERE_SHARE / np.pi
+
+
+def choice_density_at(sampling: SamplingTables, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """:func:`choice_grid`'s value at (u, v): the equal cell holding it, the edge cells beyond the square."""
+    cells, extent = sampling.choice.shape[0], sampling.grid.extent
+
+    def index(x):
+        return np.clip(np.floor((np.asarray(x) + extent) / (2.0 * extent) * cells).astype(np.int64), 0, cells - 1)
+
+    return sampling.choice[index(v), index(u)]
 
 
 def sample(sampling: SamplingTables, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

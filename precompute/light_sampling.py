@@ -212,6 +212,14 @@ def brdf_density(sampling, light_local: np.ndarray, view_local: np.ndarray) -> n
     return importance.mixture_pdf(sampling, u, v, view_local) * np.maximum(light_local[..., 2], 0.0)
 
 
+def choice_density(sampling, light_local: np.ndarray, view_local: np.ndarray) -> np.ndarray:
+    """The BRDF strategy's density toward ωi as the light choice estimates it: its mean over an equal
+    cell (:func:`.importance.choice_grid`) × max(n·ωi, 0); :func:`brdf_density` takes the exact cell."""
+    u = -(light_local[..., 0] + view_local[..., 0])
+    v = -(light_local[..., 1] + view_local[..., 1])
+    return importance.choice_density_at(sampling, u, v) * np.maximum(light_local[..., 2], 0.0)
+
+
 def light_mis(tables: Tables, sampling, points: np.ndarray, frame: np.ndarray, view_local: np.ndarray, light,
               xi_light: np.ndarray, brdf: tuple, L: int | None = None, f0: float = 0.04) -> np.ndarray:
     """One sample of a light's reflected XYZ by multiple importance sampling (power heuristic).
@@ -251,8 +259,12 @@ def falloff(light_type: str) -> float:
 def choice_estimate(power, light_type: str, distance2, luminance, density) -> np.ndarray:
     """What the light choice weights a light by: its irradiance facing it (:func:`falloff`; ``distance2``
     in m², ignored for a sun) × its colour's luminance × the BRDF strategy's density toward its
-    centre (:func:`brdf_density`), which stands for the lobe's share of it: a narrow lobe takes its
-    light from the few lights it faces."""
+    centre (:func:`choice_density`), which stands for the lobe's share of it: a narrow lobe takes its
+    light from the few lights it faces.
+
+    The density is the coarse one, one texel read per light: the estimate only sets the choice's
+    probabilities, which the 1/probability weight makes unbiased whatever they are, and a shader
+    evaluates it for every light at every sample."""
     spread = falloff(light_type)
     irradiance = np.maximum(power, 0.0) / (spread * np.maximum(distance2, 1e-12)) if spread else np.maximum(power, 0.0)
     return irradiance * np.maximum(luminance, 0.0) * density

@@ -89,6 +89,43 @@ def test_sampling_density_is_the_procedure_s_own(tables):
     assert counts[expected == 0].sum() == 0
 
 
+def test_choice_grid_is_the_mixture_s_mean_over_equal_cells(tables):
+    """The light choice's coarse density: each equal cell holds the mixture's mean there (against a
+    16 × 16 point average of the exact density per cell), the square keeps the mixture's mass, and a
+    point beyond the square reads the edge cell."""
+    sampling = importance.build(tables)
+    cells, extent = sampling.choice.shape[0], tables.grid.extent
+    assert sampling.choice.shape == sampling.pdf.shape
+    fine = 16
+    x = (np.arange(cells * fine) + 0.5) / (cells * fine) * 2.0 * extent - extent
+    u, v = np.meshgrid(x, x)
+    share = importance.HEMISPHERE_SHARE
+    exact = (1.0 - share) * importance.pdf_at(sampling, u, v) + share / np.pi
+    brute = exact.reshape(cells, fine, cells, fine).mean(axis=(1, 3))
+    assert np.abs(sampling.choice - brute).sum() / brute.sum() < 0.01
+    cell_area = (2.0 * extent / cells) ** 2
+    assert (sampling.choice * cell_area).sum() == pytest.approx(1.0 - share + share / np.pi * (2.0 * extent) ** 2,
+                                                                rel=1e-12)
+    centres = (np.arange(cells) + 0.5) / cells * 2.0 * extent - extent
+    cu, cv = np.meshgrid(centres, centres)
+    assert np.array_equal(importance.choice_density_at(sampling, cu, cv), sampling.choice)
+    assert importance.choice_density_at(sampling, 3.0 * extent, -3.0 * extent) == sampling.choice[0, -1]
+
+
+def test_choice_density_follows_the_lobe(tables):
+    """The coarse density the choice weights lights by ranks directions as the exact one does: beside
+    the specular peak ((u, v) = (−0.01, −0.01)) it is far above the hemisphere's share, and it is 0
+    below the horizon."""
+    sampling = importance.build(tables)
+    view = np.array([0.0, -0.6, 0.8])
+    mirror = np.array([0.01, 0.61, math.sqrt(1.0 - 0.01**2 - 0.61**2)])
+    aside = np.array([0.8, 0.0, 0.6])
+    coarse = ls.choice_density(sampling, np.stack([mirror, aside]), view)
+    exact = ls.brdf_density(sampling, np.stack([mirror, aside]), view)
+    assert coarse[0] > 10.0 * coarse[1] and exact[0] > 10.0 * exact[1]
+    assert ls.choice_density(sampling, np.array([0.0, 0.6, -0.8]), view) == 0.0
+
+
 def test_brdf_draws_reach_the_whole_hemisphere(tables):
     """The hemisphere share gives every direction a density: a white world integrates to the albedo."""
     sampling = importance.build(tables)

@@ -67,7 +67,7 @@ XYZ_GROUP = "chebdiff XYZ to RGB"
 GAMUT_GROUP = "chebdiff Gamut"
 GAMUT_VERSION = 2
 #: The layout of a group's inside: a group built by another layout is rebuilt.
-FORMAT_VERSION = 8
+FORMAT_VERSION = 9
 #: Scale of the shading position fed to the white noise that jitters light samples.
 JITTER_SCALE = 1.0e4
 #: The largest luminance throughput (f cos θi / p) of one BRDF draw (:func:`capped_throughput`): an
@@ -232,6 +232,15 @@ class _NodePathBuild:
 
     def density(self, light):
         return self.b.group(self._group("density"), [(0, light), (1, self.view)]).outputs[0]
+
+    def choice_density(self, light):
+        """``precompute.light_sampling.choice_density``: the density image's coarse channel (G) at the
+        equal cell of (u, v) = −(ωi + ωv)_xy, × max(n·ωi, 0); one texel where :meth:`density` takes
+        the grid's power law."""
+        b, half = self.b, 0.5 / self.tables["meta"]["grid_extent"]
+        coordinate = b.vmath("MULTIPLY_ADD", b.vmath("ADD", light, self.view), (-half, -half, 0.0), (0.5, 0.5, 0.0))
+        coarse = b.separate(nodes.image_node(b, self.tables["sampling"]["pdf"], coordinate, "Closest"))[1]
+        return b.math("MULTIPLY", coarse, b.math("MAXIMUM", b.separate(light)[2], 0.0))
 
     def visible(self, ray):
         """:func:`visible` from this shading point, or 1 without shadow rays."""
@@ -399,8 +408,8 @@ def _world(term: _NodePathBuild, world: dict, to_rgb):
 
 def _choice_estimate(term: _NodePathBuild, obj, data: dict, luminance):
     """What the light choice weights a light by (``precompute.light_sampling.choice_estimate``): its
-    irradiance facing it at the shading point × its colour's luminance × the BRDF strategy's density
-    toward its centre."""
+    irradiance facing it at the shading point × its colour's luminance × the BRDF strategy's coarse
+    density toward its centre (:meth:`_NodePathBuild.choice_density`)."""
     b = term.b
     spread = light_sampling.falloff(obj.data.type)
     estimate = data["power"]
@@ -411,7 +420,7 @@ def _choice_estimate(term: _NodePathBuild, obj, data: dict, luminance):
         direction = b.vmath("SCALE", to_light, scale=b.math("INVERSE_SQRT", d2))
     else:  # a sun: no distance, and its axis for the direction
         direction = light_groups.sun_axis(b, data["rotation"])
-    lobe = term.density(b.local(direction, term.t, term.bt, term.n))
+    lobe = term.choice_density(b.local(direction, term.t, term.bt, term.n))
     return b.math("MULTIPLY", b.math("MULTIPLY", b.math("MAXIMUM", estimate, 0.0), lobe),
                   b.math("MAXIMUM", b.vmath("DOT_PRODUCT", data["colour"], luminance), 0.0))
 

@@ -16,7 +16,8 @@ result.
   rays, the BRDF draw's hit) → the tables and the density texel → ``chebdiff_series`` →
   ``chebdiff_term``, whose XYZ the next draw's term continues; the last one's RGB is the term.
 - The world: per draw its radiance (:class:`.world_light.Radiance`) → ``chebdiff_world``, chained likewise.
-- *Light Sampling: Sampled*: per light ``chebdiff_light_estimate`` → the density texel toward it →
+- *Light Sampling: Sampled*: per light ``chebdiff_light_estimate`` → the density image's coarse texel
+  toward it →
   ``chebdiff_light_weight`` (the sum of the estimates and the largest), then a chain of
   ``chebdiff_light_choice`` that reads only the evaluated lights' terms; the world's draws are tested
   against each light by ``chebdiff_light_hit`` instead of through the light scripts.
@@ -247,7 +248,7 @@ def _open_sky(b: nodes.Builder, shaped: list, draws: list) -> list:
 def _sampled_lights(b: nodes.Builder, s: _Builder, lights_data: list, rgb_of):
     """*Light Sampling: Sampled*: the RGB of the lights each render sample evaluates, with the
     choice of :func:`.diffraction_group.light_choice`: per light ``chebdiff_light_estimate`` → the
-    density texel → ``chebdiff_light_weight`` (the sum of the estimates and the largest), then a
+    density image's coarse texel → ``chebdiff_light_weight`` (the sum of the estimates and the largest), then a
     chain of ``chebdiff_light_choice``. ``rgb_of(k)`` builds light k's term, which runs only when it
     is evaluated."""
     if light_sampling.ALWAYS_SHARE < 0.5:
@@ -258,11 +259,10 @@ def _sampled_lights(b: nodes.Builder, s: _Builder, lights_data: list, rgb_of):
         estimate = script_node(b, "chebdiff_light_estimate", [
             ("Location", data["location"]), ("Rotation", data["rotation"]), ("Power", data["power"]),
             ("Falloff", light_sampling.falloff(obj.data.type)), ("Colour", data["colour"]), ("Luminance", luminance),
-            *s.frame, ("View", s.view), *s.grid], label=f"Light {k} Estimate")
-        pdf = s.texel(s.tables["sampling"]["pdf"], estimate.outputs["PdfCoordinate"]).outputs["Color"]
+            *s.frame, ("View", s.view), ("GridExtent", float(s.meta["grid_extent"]))], label=f"Light {k} Estimate")
+        pdf = s.texel(s.tables["sampling"]["pdf"], estimate.outputs["ChoiceCoordinate"]).outputs["Color"]
         node = script_node(b, "chebdiff_light_weight", [
-            ("Irradiance", estimate.outputs["Irradiance"]), ("Inside", estimate.outputs["Inside"]), ("Pdf", pdf),
-            ("HemisphereShare", float(s.meta["hemisphere_share"])), ("Index", index), ("TotalIn", total),
+            ("Irradiance", estimate.outputs["Irradiance"]), ("Pdf", pdf), ("Index", index), ("TotalIn", total),
             ("LargestIn", largest), ("LargestIndexIn", largest_index)], label=f"Light {k} Weight")
         estimates.append(node.outputs["Estimate"])
         total, largest, largest_index = node.outputs["Total"], node.outputs["Largest"], node.outputs["LargestIndex"]

@@ -162,6 +162,7 @@ def refresh(material, scene=None, force: bool = False, capture_world: bool = Fal
     scene = scene if scene is not None else bpy.context.scene
     if capture_world:
         world_light.ensure_capture(scene)
+    table_images.add_choice_density(material)
     record, tables, layouts, problem = desired_record(material, scene)
     _note_problem(material, problem)
     follow_base_normal(material)

@@ -89,7 +89,7 @@ def describe(tables: Tables, sampling: importance.SamplingTables, names: dict) -
         "domain_image": names["domain"],
         "sampling_images": names["sampling"],
         "sampling": {"row_slots": int(len(sampling.row_slots)), "column_slots": int(sampling.column_slots.shape[1]),
-                     "hemisphere_share": importance.HEMISPHERE_SHARE},
+                     "hemisphere_share": importance.HEMISPHERE_SHARE, "choice_density": True},
         "meta": tables.meta,
     }
 
@@ -113,10 +113,7 @@ def prepare(material_name: str, tables: Tables) -> Prepared:
     pixels, properties = {}, {}
 
     def add(name, values, index, scale):
-        height, width = values.shape[:2]
-        rgba = np.zeros((height, width, 4), dtype=np.float32)
-        rgba[..., 3] = 1.0
-        rgba[..., : values.shape[-1]] = values
+        rgba = _rgba(values)
         if not np.isfinite(rgba).all():
             raise ValueError(f"image {name} would hold NaN or Inf values")
         pixels[name] = rgba
@@ -130,10 +127,43 @@ def prepare(material_name: str, tables: Tables) -> Prepared:
     add(names["sampling"]["rows"], sampling.row_slots.astype(np.float32).reshape(1, -1, 1), -2, 1.0)
     add(names["sampling"]["columns"], sampling.column_slots.astype(np.float32).reshape(rows, column_slots // 4, 4),
         -2, 1.0)
-    add(names["sampling"]["pdf"], sampling.pdf[..., None], -2, 1.0)
+    add(names["sampling"]["pdf"], pdf_channels(sampling), -2, 1.0)
     if not np.isfinite(tables.scales).all():
         raise ValueError("the tables' scales are not finite")
     return Prepared(names, pixels, properties, describe(tables, sampling, names))
+
+
+def _rgba(values: np.ndarray) -> np.ndarray:
+    """(height, width, 4) float32 pixels of ``values`` (height, width, channels ≤ 4), alpha 1 where not given."""
+    height, width = values.shape[:2]
+    rgba = np.zeros((height, width, 4), dtype=np.float32)
+    rgba[..., 3] = 1.0
+    rgba[..., : values.shape[-1]] = values
+    return rgba
+
+
+def pdf_channels(sampling: importance.SamplingTables) -> np.ndarray:
+    """The BRDF density image's channels: R the exact cells' density, G the light choice's coarse one
+    (:func:`precompute.importance.choice_grid`)."""
+    return np.stack([sampling.pdf, sampling.choice], axis=-1)
+
+
+def add_choice_density(material: bpy.types.Material) -> bool:
+    """Write the light choice's coarse density into the density image of tables applied without it
+    (its G channel was 0 there), recomputed from the material's own tables; True when written."""
+    record = tables_record(material)
+    if record is None or record["sampling"].get("choice_density"):
+        return False
+    image = bpy.data.images.get(record["sampling_images"]["pdf"])
+    tables = read_tables(material)
+    if image is None or image.library is not None or tables is None:
+        return False
+    _write_image(image.name, _rgba(pdf_channels(importance.build(tables))))
+    record["sampling"]["choice_density"] = True
+    text = json.dumps(record)
+    bpy.data.images[record["images"][0]][contract.TABLES_PROPERTY] = text
+    material[contract.TABLES_PROPERTY] = text
+    return True
 
 
 def _write_image(name: str, rgba: np.ndarray, shared: bool = False) -> bpy.types.Image:

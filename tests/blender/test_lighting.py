@@ -298,7 +298,7 @@ def chains_per_sample(ext, tables, lights, points, frame, view) -> np.ndarray:
         local = np.einsum("kij,kj->ki", frame, direction_to(obj, points))
         d2 = ((np.array(obj.matrix_world)[:3, 3] - points) ** 2).sum(-1)
         estimates.append(ls.choice_estimate(power, light.type, d2, np.asarray(light.color) @ rec709_luminance(),
-                                            ls.brdf_density(sampling, local, view)))
+                                            ls.choice_density(sampling, local, view)))
     always, _ = ls.light_choice(np.stack(estimates, axis=-1))
     return always.sum(axis=-1) + (~always).any(axis=-1)
 

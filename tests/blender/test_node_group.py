@@ -3,6 +3,7 @@ reflection, user nodes that survive every rebuild, materials that share tables, 
 """
 from __future__ import annotations
 
+import json
 import math
 import sys
 from pathlib import Path
@@ -245,6 +246,50 @@ def test_two_materials_share_one_table_set(empty_scene, bpy_module, tables, tmp_
     plane.data.materials[0] = copy
     fewer = render_pixels(bpy, tmp_path / "copy.exr")
     assert fewer.max() > 0 and not np.array_equal(fewer, original)
+
+
+@pytest.mark.every_version
+def test_a_file_without_the_choice_density_gets_it_from_its_own_tables(empty_scene, bpy_module, tables, tmp_path):
+    """A file saved when the BRDF density image had no light-choice channel (G = 0, a record without
+    ``choice_density``) gets the channel when it is opened: G is the specification's coarse
+    density of the material's own tables (``importance.build(...).choice``), R the exact one as
+    before, and the record says so."""
+    import importlib
+
+    bpy = bpy_module
+    pkg = empty_scene
+    importance = importlib.import_module(pkg.__name__ + ".precompute.importance")
+    table_images = pkg.chebdiff_addon.shading.table_images
+    material, _, _ = build_scene(bpy, pkg, tables, "CYCLES", size=8)
+    record = table_images.tables_record(material)
+    pdf_name = record["sampling_images"]["pdf"]
+
+    def pdf_pixels():
+        image = bpy.data.images[pdf_name]
+        flat = np.empty(image.size[0] * image.size[1] * 4, dtype=np.float32)
+        image.pixels.foreach_get(flat)
+        return flat.reshape(image.size[1], image.size[0], 4)
+
+    fresh = pdf_pixels()
+    expected = importance.build(table_images.read_tables(material))
+    np.testing.assert_allclose(fresh[..., 0], expected.pdf, rtol=1e-6)
+    np.testing.assert_allclose(fresh[..., 1], expected.choice, rtol=1e-6)
+    old = fresh.copy()
+    old[..., 1] = 0.0
+    bpy.data.images[pdf_name].pixels.foreach_set(old.ravel())
+    bpy.data.images[pdf_name].pack()
+    del record["sampling"]["choice_density"]
+    text = json.dumps(record)
+    material[pkg.chebdiff_addon.contract.TABLES_PROPERTY] = text
+    bpy.data.images[record["images"][0]][pkg.chebdiff_addon.contract.TABLES_PROPERTY] = text
+    path = tmp_path / "older.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    name = material.name
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    opened = pdf_pixels()
+    np.testing.assert_allclose(opened[..., 0], fresh[..., 0], rtol=1e-6)
+    np.testing.assert_allclose(opened[..., 1], fresh[..., 1], rtol=1e-6)
+    assert table_images.tables_record(bpy.data.materials[name])["sampling"]["choice_density"] is True
 
 
 def test_the_mask_blends_the_diffraction_off(empty_scene, bpy_module, tables, tmp_path):
