@@ -160,10 +160,16 @@ def add_choice_density(material: bpy.types.Material) -> bool:
         return False
     _write_image(image.name, _rgba(pdf_channels(importance.build(tables))))
     record["sampling"]["choice_density"] = True
+    _store_record(material, record)
+    return True
+
+
+def _store_record(material: bpy.types.Material, record: dict) -> None:
+    """The tables record, as JSON, on the material and on its first table image (which
+    :func:`tables_record` falls back to)."""
     text = json.dumps(record)
     bpy.data.images[record["images"][0]][contract.TABLES_PROPERTY] = text
     material[contract.TABLES_PROPERTY] = text
-    return True
 
 
 def _write_image(name: str, rgba: np.ndarray, shared: bool = False) -> bpy.types.Image:
@@ -217,9 +223,7 @@ def write(material: bpy.types.Material, prepared: Prepared) -> None:
             del image[contract.TABLES_PROPERTY]
         written[name] = image.name
     record = _renamed(prepared.record, written)
-    text = json.dumps(record)
-    bpy.data.images[record["images"][0]][contract.TABLES_PROPERTY] = text
-    material[contract.TABLES_PROPERTY] = text
+    _store_record(material, record)
     keep = set(written.values()) | shared
     remove_own_images(material.name, keep=keep, names=previous - keep)
 
