@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Render cost of Diffraction Skin: Cycles CPU time per render sample with the skin vs the Principled base alone.
 
-    .venv/bin/python benchmarks/render_cost.py [--blend demo.blend] [--samples 32] [--repeats 3]
+    .venv/bin/python benchmarks/render_cost.py [--blend demo.blend] [--samples 128] [--repeats 3]
         [--width 160 --height 120] [--frame 16] [--lights 1,8,32] [--paths svm,svm-sampled,osl,osl-sampled]
         [--views demo,close-up] [--json out.json]
 
@@ -12,6 +12,10 @@ material output relinked to the Principled base alone (same scene, lights, sampl
 path; shadows wherever the path casts them). ``--lights`` sets the scene's light count: the key
 light alone, the demo's eight, or the eight and copies of its glints around the snake.
 
+``svm-floor`` and ``osl-floor`` measure the least an exact term costs: the group built for the key
+light alone at its centre (one table evaluation and its shadow ray per shading point, no shape
+and no world), in the same scene against the same base.
+
 A render's time is a fixed part (scene sync, BVH, image loading, shader compilation, OSL's JIT: seconds
 at these sizes) plus its samples' shading, which is what a production render of many pixels and
 samples pays. Each configuration is therefore rendered at one sample and at ``--samples``,
@@ -19,16 +23,19 @@ skin and base in turn, ``--repeats`` times after a warm-up, and the cost of a sa
 difference of the times over ``--samples`` − 1; ``ratio`` is the median of the repeats' ratios, each
 from renders that ran close together. One line per case:
 
-    render_cost: view=<demo|close-up> lights=<N> path=<svm|svm-sampled|osl|osl-sampled> ratio=<skin/base>
+    render_cost: view=<demo|close-up> lights=<N> path=<svm|svm-sampled|osl|osl-sampled|svm-floor|osl-floor>
+        ratio=<skin/base> spread=<the lowest>-<the highest repeat's ratio>
         total_ratio=<skin/base of one whole render at --samples> ...
 
 ``ratio`` is of the CPU time of the render threads per sample, which other jobs on a shared machine
-disturb far less than the wall clock; ``total_ratio`` includes the fixed part, as a short preview
-render pays it.
+disturb far less than the wall clock; ``spread`` shows how far the repeats disagree (other jobs
+and the fixed part's own variation, about 0.2 s between renders here, fall on each difference);
+``total_ratio`` includes the fixed part, as a short preview render pays it.
 """
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -122,9 +129,29 @@ def median_ratio(rounds: list, name: str, against: str) -> float:
     return statistics.median(r[name] / r[against] for r in rounds)
 
 
-def _set_output(material, owned: dict, base_only: bool) -> None:
-    """The skin, or its Principled base alone."""
+def ratio_spread(rounds: list, name: str, against: str) -> tuple[float, float]:
+    """The lowest and the highest of the repeats' ratios of :func:`median_ratio`."""
+    ratios = [r[name] / r[against] for r in rounds]
+    return min(ratios), max(ratios)
+
+
+def floor_group(bpy, pkg, make_demo_blend, material, scene):
+    """A group built for ``material``'s tables and the first of the render's lights at its centre
+    alone, without the world: one table evaluation and its shadow ray per shading point."""
+    skin_material = make_demo_blend.submodule(pkg, "chebdiff_addon.shading.skin_material")
+    diffraction_group = make_demo_blend.submodule(pkg, "chebdiff_addon.shading.diffraction_group")
+    record, tables, layouts, _ = skin_material.desired_record(material, scene)
+    group = bpy.data.node_groups.new("chebdiff render-cost floor", "ShaderNodeTree")
+    diffraction_group.build(group, dict(tables, world=None), [(layouts[0][0], "POINT")], record["path"],
+                            record["mode"], record["soft_samples"])
+    return group
+
+
+def _set_output(material, owned: dict, base_only: bool, group=None) -> None:
+    """The skin, or its Principled base alone; ``group``: the diffraction group the skin uses."""
     tree = material.node_tree
+    if group is not None:
+        tree.nodes[owned["group"]].node_tree = group
     source = tree.nodes[owned["base"] if base_only else owned["add"]]
     tree.links.new(source.outputs[0], tree.nodes[owned["output"]].inputs["Surface"])
 
@@ -154,14 +181,16 @@ def set_light_count(bpy, scene, count: int) -> int:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--blend", default=str(ROOT / "demo.blend"))
-    parser.add_argument("--samples", type=int, default=32, help="the render's samples (the other has one)")
+    parser.add_argument("--samples", type=int, default=128,
+                        help="the render's samples (the other has one): enough that the fixed part's variation "
+                             "stays a few per cent of the samples' time")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--width", type=int, default=160)
     parser.add_argument("--height", type=int, default=120)
     parser.add_argument("--frame", type=int, default=16)
     parser.add_argument("--lights", default="8", help="comma-separated light counts (1, 8, or more)")
     parser.add_argument("--paths", default="svm,svm-sampled,osl,osl-sampled",
-                        help="comma-separated: svm, svm-sampled, osl, osl-sampled")
+                        help="comma-separated: svm, svm-sampled, osl, osl-sampled, svm-floor, osl-floor")
     parser.add_argument("--views", default="demo,close-up")
     parser.add_argument("--json", default="")
     args = parser.parse_args(argv)
@@ -177,25 +206,34 @@ def main(argv=None) -> int:
         for count in (int(c) for c in args.lights.split(",")):
             used = set_light_count(bpy, scene, count)
             for path in args.paths.split(","):
+                floor = path.endswith("-floor")
                 scene.cycles.shading_system = path.startswith("osl")
                 skin.chebdiff.light_sampling = "SAMPLED" if path.endswith("-sampled") else "ALL"
                 sync_scene(scene)
+                group_node = skin.node_tree.nodes[owned["group"]]
+                group = group_node.node_tree
+                measured = floor_group(bpy, pkg, make_demo_blend, skin, scene) if floor else group
                 costs, rounds = render_costs(bpy, scene, {
-                    "base": lambda: _set_output(skin, owned, base_only=True),
-                    "skin": lambda: _set_output(skin, owned, base_only=False)}, args.samples, args.repeats)
+                    "base": functools.partial(_set_output, skin, owned, base_only=True, group=measured),
+                    "skin": functools.partial(_set_output, skin, owned, base_only=False, group=measured)},
+                    args.samples, args.repeats)
+                group_node.node_tree = group
+                if floor:
+                    bpy.data.node_groups.remove(measured)
                 base, full = costs["base"], costs["skin"]
-                ratio = median_ratio(rounds, "skin", "base")
+                ratio, (lowest, highest) = median_ratio(rounds, "skin", "base"), ratio_spread(rounds, "skin", "base")
                 total_ratio = full.total / base.total
                 results["cases"].append({"view": view, "lights": used, "path": path,
                                          "base_cpu_s_per_sample": base.per_sample,
                                          "skin_cpu_s_per_sample": full.per_sample, "ratio": ratio,
+                                         "ratios": [r["skin"] / r["base"] for r in rounds],
                                          "base_cpu_s": base.total, "skin_cpu_s": full.total,
                                          "total_ratio": total_ratio})
                 print(f"render_cost: view={view} lights={used} path={path} ratio={ratio:.2f} "
-                      f"total_ratio={total_ratio:.2f} (CPU s per sample: Principled only {base.per_sample:.3f}, "
-                      f"Diffraction Skin {full.per_sample:.3f}; whole render at {args.samples} samples "
-                      f"{base.total:.2f} and {full.total:.2f} s; L = {skin.chebdiff.L}, {args.width}x{args.height}, "
-                      f"Blender {bpy.app.version_string})", flush=True)
+                      f"spread={lowest:.2f}-{highest:.2f} total_ratio={total_ratio:.2f} (CPU s per sample: "
+                      f"Principled only {base.per_sample:.3f}, Diffraction Skin {full.per_sample:.3f}; whole render at "
+                      f"{args.samples} samples {base.total:.2f} and {full.total:.2f} s; L = {skin.chebdiff.L}, "
+                      f"{args.width}x{args.height}, Blender {bpy.app.version_string})", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
     return 0
