@@ -1,16 +1,18 @@
 #!/usr/bin/env python3
-"""Render cost of Diffraction Skin: Cycles CPU time per render sample with the skin vs the Principled base alone.
+"""Render cost of Diffraction Skin: CPU time per render sample with the skin vs the Principled base alone.
 
-    .venv/bin/python benchmarks/render_cost.py [--blend demo.blend] [--samples 128] [--repeats 3]
-        [--width 160 --height 120] [--frame 16] [--lights 1,8,32] [--paths svm,svm-sampled,osl,osl-sampled]
-        [--views demo,close-up] [--json out.json]
+    .venv/bin/python benchmarks/render_cost.py [--blend demo.blend] [--samples 128] [--eevee-samples 16]
+        [--repeats 3] [--width 160 --height 120] [--frame 16] [--lights 1,8,32]
+        [--paths svm,svm-sampled,osl,osl-sampled,eevee] [--views demo,close-up] [--json out.json]
 
 The demo's snake scene (eight lights of every kind, the HDRI-like world) is rendered for each
 Cycles shading path — SVM nodes and OSL, each with every light at every sample and with *Sampled*
-light sampling (``-sampled``) — once with the full skin (Principled base + the diffraction group) and once with the
-material output relinked to the Principled base alone (same scene, lights, samples and shading
-path; shadows wherever the path casts them). ``--lights`` sets the scene's light count: the key
-light alone, the demo's eight, or the eight and copies of its glints around the snake.
+light sampling (``-sampled``) — and for EEVEE (``eevee``: on Blender 5.3+ the group's light-loop
+output, which the material's EEVEE output renders), once with the full skin (Principled base + the
+diffraction group) and once with the material's outputs relinked to the Principled base alone
+(same scene, lights, samples and shading path; shadows wherever the path casts them). ``--lights``
+sets the scene's light count: the key light alone, the demo's eight, or the eight and copies of
+its glints around the snake.
 
 ``svm-floor`` and ``osl-floor`` measure the least an exact term costs: the group built for the key
 light alone at its centre (one table evaluation and its shadow ray per shading point, no shape
@@ -23,14 +25,17 @@ skin and base in turn, ``--repeats`` times after a warm-up, and the cost of a sa
 difference of the times over ``--samples`` − 1; ``ratio`` is the median of the repeats' ratios, each
 from renders that ran close together. One line per case:
 
-    render_cost: view=<demo|close-up> lights=<N> path=<svm|svm-sampled|osl|osl-sampled|svm-floor|osl-floor>
+    render_cost: view=<demo|close-up> lights=<N> path=<svm|svm-sampled|osl|osl-sampled|eevee|svm-floor|osl-floor>
         ratio=<skin/base> spread=<the lowest>-<the highest repeat's ratio>
         total_ratio=<skin/base of one whole render at --samples> ...
 
 ``ratio`` is of the CPU time of the render threads per sample, which other jobs on a shared machine
 disturb far less than the wall clock; ``spread`` shows how far the repeats disagree (other jobs
 and the fixed part's own variation, about 0.2 s between renders here, fall on each difference);
-``total_ratio`` includes the fixed part, as a short preview render pays it.
+``total_ratio`` includes the fixed part, as a short preview render pays it. EEVEE here runs on the
+software OpenGL (llvmpipe), about a second of CPU per sample at 160×120, so it renders
+``--eevee-samples``; EEVEE keeps a compiled material between renders, so after each change of
+setting a render of one sample compiles it before the timed ones.
 """
 from __future__ import annotations
 
@@ -97,25 +102,36 @@ class RenderCost:
     total: float
 
 
+def set_samples(scene, count: int) -> None:
+    """The render's samples, in Cycles and in EEVEE."""
+    scene.cycles.samples = count
+    scene.eevee.taa_render_samples = count
+
+
 def render_costs(bpy, scene, settings: dict, samples: int, repeats: int) -> tuple[dict, list]:
     """({name: :class:`RenderCost`}, [per repeat: {name: CPU s per sample}]) of the scene under each of
     ``settings`` ({name: a function that applies it}). Each repeat renders every setting at one sample
     and at ``samples``, after a warm-up render of each, so that a slow spell of a shared machine falls
-    on all of them."""
+    on all of them; in EEVEE, which compiles a changed material at its next render and keeps it, the
+    warm-up follows each change."""
     if samples < 2:
         raise ValueError(f"--samples {samples}: at least 2, so that a sample's cost can be told from the render's")
     scene.render.filepath = os.path.join(tempfile.gettempdir(), "chebdiff_bench.png")
-    scene.cycles.samples = 1
+    set_samples(scene, 1)
     for apply in settings.values():
         apply()
         bpy.ops.render.render(write_still=False, scene=scene.name)  # warm-up
+    eevee = scene.render.engine != "CYCLES"
     rounds, totals = [], []
     for _ in range(repeats):
         times = {}
         for name, apply in settings.items():
             apply()
+            if eevee:
+                set_samples(scene, 1)
+                bpy.ops.render.render(write_still=False, scene=scene.name)
             for count in (1, samples):
-                scene.cycles.samples = count
+                set_samples(scene, count)
                 times[name, count] = timed_render(bpy, scene)
         rounds.append({name: max(times[name, samples] - times[name, 1], 1e-9) / (samples - 1) for name in settings})
         totals.append({name: times[name, samples] for name in settings})
@@ -148,12 +164,21 @@ def floor_group(bpy, pkg, make_demo_blend, material, scene):
 
 
 def _set_output(material, owned: dict, base_only: bool, group=None) -> None:
-    """The skin, or its Principled base alone; ``group``: the diffraction group the skin uses."""
+    """The skin, or its Principled base alone, in the output for every engine and in the owned EEVEE
+    output where there is one; ``group``: the diffraction group the skin uses."""
     tree = material.node_tree
     if group is not None:
         tree.nodes[owned["group"]].node_tree = group
-    source = tree.nodes[owned["base"] if base_only else owned["add"]]
-    tree.links.new(source.outputs[0], tree.nodes[owned["output"]].inputs["Surface"])
+    for output, skin in (("output", "add"), ("eevee_output", "eevee_add")):
+        if owned[output] in tree.nodes:
+            source = tree.nodes[owned["base"] if base_only else owned[skin]]
+            tree.links.new(source.outputs[0], tree.nodes[owned[output]].inputs["Surface"])
+
+
+def eevee_engine(bpy) -> str:
+    """EEVEE's engine name: ``BLENDER_EEVEE_NEXT`` in 4.2, ``BLENDER_EEVEE`` from 4.3 on."""
+    items = bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items.keys()
+    return "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in items else "BLENDER_EEVEE"
 
 
 def set_light_count(bpy, scene, count: int) -> int:
@@ -184,13 +209,14 @@ def main(argv=None) -> int:
     parser.add_argument("--samples", type=int, default=128,
                         help="the render's samples (the other has one): enough that the fixed part's variation "
                              "stays a few per cent of the samples' time")
+    parser.add_argument("--eevee-samples", type=int, default=16, help="the EEVEE render's samples (the other has one)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--width", type=int, default=160)
     parser.add_argument("--height", type=int, default=120)
     parser.add_argument("--frame", type=int, default=16)
     parser.add_argument("--lights", default="8", help="comma-separated light counts (1, 8, or more)")
     parser.add_argument("--paths", default="svm,svm-sampled,osl,osl-sampled",
-                        help="comma-separated: svm, svm-sampled, osl, osl-sampled, svm-floor, osl-floor")
+                        help="comma-separated: svm, svm-sampled, osl, osl-sampled, eevee, svm-floor, osl-floor")
     parser.add_argument("--views", default="demo,close-up")
     parser.add_argument("--json", default="")
     args = parser.parse_args(argv)
@@ -199,24 +225,26 @@ def main(argv=None) -> int:
     sync_scene = make_demo_blend.submodule(pkg, "chebdiff_addon.shading.material_sync").sync_scene
     owned = make_demo_blend.submodule(pkg, "chebdiff_addon.contract").OWNED_NODES
     skin = bpy.data.materials[make_demo_blend.SKIN]
-    results = {"blender": bpy.app.version_string, "samples": args.samples, "resolution": [args.width, args.height],
-               "frame": args.frame, "threads": os.cpu_count(), "cases": []}
+    results = {"blender": bpy.app.version_string, "samples": args.samples, "eevee_samples": args.eevee_samples,
+               "resolution": [args.width, args.height], "frame": args.frame, "threads": os.cpu_count(), "cases": []}
     for view in args.views.split(","):
         set_view(make_demo_blend, scene.camera, view)
         for count in (int(c) for c in args.lights.split(",")):
             used = set_light_count(bpy, scene, count)
             for path in args.paths.split(","):
-                floor = path.endswith("-floor")
+                floor, eevee = path.endswith("-floor"), path == "eevee"
+                scene.render.engine = eevee_engine(bpy) if eevee else "CYCLES"
                 scene.cycles.shading_system = path.startswith("osl")
                 skin.chebdiff.light_sampling = "SAMPLED" if path.endswith("-sampled") else "ALL"
                 sync_scene(scene)
                 group_node = skin.node_tree.nodes[owned["group"]]
                 group = group_node.node_tree
                 measured = floor_group(bpy, pkg, make_demo_blend, skin, scene) if floor else group
+                samples = args.eevee_samples if eevee else args.samples
                 costs, rounds = render_costs(bpy, scene, {
                     "base": functools.partial(_set_output, skin, owned, base_only=True, group=measured),
                     "skin": functools.partial(_set_output, skin, owned, base_only=False, group=measured)},
-                    args.samples, args.repeats)
+                    samples, args.repeats)
                 group_node.node_tree = group
                 if floor:
                     bpy.data.node_groups.remove(measured)
@@ -232,7 +260,7 @@ def main(argv=None) -> int:
                 print(f"render_cost: view={view} lights={used} path={path} ratio={ratio:.2f} "
                       f"spread={lowest:.2f}-{highest:.2f} total_ratio={total_ratio:.2f} (CPU s per sample: "
                       f"Principled only {base.per_sample:.3f}, Diffraction Skin {full.per_sample:.3f}; whole render at "
-                      f"{args.samples} samples {base.total:.2f} and {full.total:.2f} s; L = {skin.chebdiff.L}, "
+                      f"{samples} samples {base.total:.2f} and {full.total:.2f} s; L = {skin.chebdiff.L}, "
                       f"{args.width}x{args.height}, Blender {bpy.app.version_string})", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
