@@ -14,9 +14,10 @@ diffraction group) and once with the material's outputs relinked to the Principl
 sets the scene's light count: the key light alone, the demo's eight, or the eight and copies of
 its glints around the snake.
 
-``svm-floor`` and ``osl-floor`` measure the least an exact term costs: the group built for the key
-light alone at its centre (one table evaluation and its shadow ray per shading point, no shape
-and no world), in the same scene against the same base.
+``svm-floor`` and ``osl-floor`` measure the least an exact term costs: the group built for the
+first of the render's lights alone (the key light with ``--lights 1``) at its centre, one table
+evaluation and its shadow ray per shading point, no shape and no world, in the same scene against
+the same base.
 
 A render's time is a fixed part (scene sync, BVH, image loading, shader compilation, OSL's JIT: seconds
 at these sizes) plus its samples' shading, which is what a production render of many pixels and
@@ -33,7 +34,7 @@ from renders that ran close together. One line per case:
 disturb far less than the wall clock; ``spread`` shows how far the repeats disagree (other jobs
 and the fixed part's own variation, about 0.2 s between renders here, fall on each difference);
 ``total_ratio`` includes the fixed part, as a short preview render pays it. EEVEE here runs on the
-software OpenGL (llvmpipe), about a second of CPU per sample at 160×120, so it renders
+software OpenGL (llvmpipe), about 1.6 s of CPU per sample at 160×120, so it renders
 ``--eevee-samples``; EEVEE keeps a compiled material between renders, so after each change of
 setting a render of one sample compiles it before the timed ones.
 """
@@ -139,16 +140,15 @@ def render_costs(bpy, scene, settings: dict, samples: int, repeats: int) -> tupl
     return costs, rounds
 
 
+def repeat_ratios(rounds: list, name: str, against: str) -> list[float]:
+    """Per :func:`render_costs`' repeat, setting ``name``'s time per sample over ``against``'s: each
+    repeat's renders ran close together."""
+    return [r[name] / r[against] for r in rounds]
+
+
 def median_ratio(rounds: list, name: str, against: str) -> float:
-    """The median over :func:`render_costs`' repeats of setting ``name``'s time per sample over
-    ``against``'s: each repeat's renders ran close together."""
-    return statistics.median(r[name] / r[against] for r in rounds)
-
-
-def ratio_spread(rounds: list, name: str, against: str) -> tuple[float, float]:
-    """The lowest and the highest of the repeats' ratios of :func:`median_ratio`."""
-    ratios = [r[name] / r[against] for r in rounds]
-    return min(ratios), max(ratios)
+    """The median of :func:`repeat_ratios`."""
+    return statistics.median(repeat_ratios(rounds, name, against))
 
 
 def floor_group(bpy, pkg, make_demo_blend, material, scene):
@@ -249,16 +249,17 @@ def main(argv=None) -> int:
                 if floor:
                     bpy.data.node_groups.remove(measured)
                 base, full = costs["base"], costs["skin"]
-                ratio, (lowest, highest) = median_ratio(rounds, "skin", "base"), ratio_spread(rounds, "skin", "base")
+                ratios = repeat_ratios(rounds, "skin", "base")
+                ratio = statistics.median(ratios)
                 total_ratio = full.total / base.total
                 results["cases"].append({"view": view, "lights": used, "path": path,
                                          "base_cpu_s_per_sample": base.per_sample,
                                          "skin_cpu_s_per_sample": full.per_sample, "ratio": ratio,
-                                         "ratios": [r["skin"] / r["base"] for r in rounds],
+                                         "ratios": ratios,
                                          "base_cpu_s": base.total, "skin_cpu_s": full.total,
                                          "total_ratio": total_ratio})
                 print(f"render_cost: view={view} lights={used} path={path} ratio={ratio:.2f} "
-                      f"spread={lowest:.2f}-{highest:.2f} total_ratio={total_ratio:.2f} (CPU s per sample: "
+                      f"spread={min(ratios):.2f}-{max(ratios):.2f} total_ratio={total_ratio:.2f} (CPU s per sample: "
                       f"Principled only {base.per_sample:.3f}, Diffraction Skin {full.per_sample:.3f}; whole render at "
                       f"{samples} samples {base.total:.2f} and {full.total:.2f} s; L = {skin.chebdiff.L}, "
                       f"{args.width}x{args.height}, Blender {bpy.app.version_string})", flush=True)
