@@ -14,7 +14,7 @@ diffraction group) and once with the material's outputs relinked to the Principl
 sets the scene's light count: the key light alone, the demo's eight, or the eight and copies of
 its glints around the snake.
 
-``svm-floor`` and ``osl-floor`` measure the least an exact term costs: the group built for the
+``svm-floor`` and ``osl-floor`` measure the smallest term the add-on builds: the group built for the
 first of the render's lights alone (the key light with ``--lights 1``) at its centre, one table
 evaluation and its shadow ray per shading point, no shape and no world, in the same scene against
 the same base.
